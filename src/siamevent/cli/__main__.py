@@ -1,0 +1,5 @@
+import sys
+
+from siamevent.cli import main
+
+sys.exit(main())

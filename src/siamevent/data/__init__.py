@@ -1,0 +1,1 @@
+"""Sequences on disk, the procedural scene generator, and training-pair sampling."""

@@ -1,0 +1,51 @@
+"""One exception hierarchy, rooted at :class:`SiamEventError`.
+
+Every message names the file (when there is one), the field or value at fault,
+and what to do about it. The CLI catches ``SiamEventError`` and prints one line.
+"""
+
+from __future__ import annotations
+
+import os
+
+
+class SiamEventError(Exception):
+    """Base class of every error siamevent raises on purpose."""
+
+
+class EventFormatError(SiamEventError):
+    """A file cannot be decoded: missing, empty, truncated, wrong magic, unknown extension."""
+
+    def __init__(self, path: str | os.PathLike | None, problem: str):
+        self.path = None if path is None else os.fspath(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}" if self.path else problem)
+
+
+class EventValidationError(SiamEventError):
+    """Decoded events break an invariant: unsorted, out of sensor, non-finite."""
+
+    def __init__(self, problem: str, source: str | os.PathLike | None = None):
+        self.source = None if source is None else os.fspath(source)
+        self.problem = problem
+        super().__init__(f"{self.source}: {problem}" if self.source else problem)
+
+
+class ConfigError(SiamEventError):
+    """A config has an unknown key, a wrong type or an impossible value."""
+
+
+class CheckpointError(SiamEventError):
+    """A checkpoint is corrupt, truncated or does not match the model it is loaded into."""
+
+
+class SequenceError(SiamEventError):
+    """A sequence directory or video input is malformed (GT rows, timestamps, frames)."""
+
+
+class SimulationError(SiamEventError):
+    """The simulator was fed frames it cannot use (size change, time going backwards)."""
+
+
+class TrackingError(SiamEventError):
+    """The tracker was called in a way that has no sensible answer (e.g. time going backwards)."""

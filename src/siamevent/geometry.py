@@ -1,0 +1,97 @@
+"""Pure geometry: boxes, target-centred regions, cosine windows and scale pyramids.
+
+Boxes are ``(x, y, w, h)`` floats in 0-based sensor pixels, (x, y) the top-left
+corner. Pixel ``i`` covers ``[i, i+1)``, so a box's centre is ``x + w/2``.
+Nothing here does I/O or touches torch.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from siamevent.errors import TrackingError
+
+EXEMPLAR_SIZE = 127
+INSTANCE_SIZE = 255
+
+
+def check_box(box, name: str = "box") -> tuple[float, float, float, float]:
+    """Return ``box`` as four floats; raise on NaN, infinity or non-positive size."""
+    try:
+        x, y, w, h = (float(v) for v in box)
+    except (TypeError, ValueError) as exc:
+        raise TrackingError(f"{name} must be four numbers x,y,w,h, got {box!r}") from exc
+    if not all(math.isfinite(v) for v in (x, y, w, h)):
+        raise TrackingError(f"{name} holds a non-finite value: {box!r}")
+    if w <= 0 or h <= 0:
+        raise TrackingError(f"{name} must have positive width and height, got w={w}, h={h}")
+    return x, y, w, h
+
+
+def box_center(box) -> tuple[float, float]:
+    x, y, w, h = box
+    return x + w / 2.0, y + h / 2.0
+
+
+def xywh_to_cxcywh(box) -> tuple[float, float, float, float]:
+    x, y, w, h = box
+    return x + w / 2.0, y + h / 2.0, w, h
+
+
+def cxcywh_to_xywh(box) -> tuple[float, float, float, float]:
+    cx, cy, w, h = box
+    return cx - w / 2.0, cy - h / 2.0, w, h
+
+
+def context_padding(w: float, h: float) -> float:
+    """The paper's (and SiamFC's) context margin p = (w + h) / 2."""
+    return (w + h) / 2.0
+
+
+def target_region_size(w: float, h: float) -> tuple[float, float]:
+    """The target-centred region (w + p) x (h + p), p = (w + h)/2.
+
+    Equals the paper's (h/2 + 3w/2) x (w/2 + 3h/2).
+    """
+    p = context_padding(w, h)
+    return w + p, h + p
+
+
+def search_region_size(w: float, h: float, exemplar: int = EXEMPLAR_SIZE,
+                       instance: int = INSTANCE_SIZE) -> tuple[float, float]:
+    """The search region: the target region scaled by instance/exemplar (255/127)."""
+    rw, rh = target_region_size(w, h)
+    factor = instance / exemplar
+    return rw * factor, rh * factor
+
+
+def region_bounds(cx: float, cy: float, rw: float, rh: float) -> tuple[float, float, float, float]:
+    """``(x0, y0, x1, y1)`` of a region of size ``rw x rh`` centred at ``(cx, cy)``."""
+    return cx - rw / 2.0, cy - rh / 2.0, cx + rw / 2.0, cy + rh / 2.0
+
+
+def clamp_box(box, width: int, height: int, min_size: float = 1.0) -> tuple[float, float, float, float]:
+    """Clamp a box to the sensor: its size to [min_size, sensor] and its centre inside."""
+    cx, cy, w, h = xywh_to_cxcywh(box)
+    w = float(np.clip(w, min_size, width))
+    h = float(np.clip(h, min_size, height))
+    cx = float(np.clip(cx, 0.0, width))
+    cy = float(np.clip(cy, 0.0, height))
+    x = float(np.clip(cx - w / 2.0, 0.0, width - w))
+    y = float(np.clip(cy - h / 2.0, 0.0, height - h))
+    return x, y, w, h
+
+
+def cosine_window(size: int) -> np.ndarray:
+    """Normalised 2-D Hann window (sums to 1), SiamFC's displacement prior."""
+    hann = np.hanning(size)
+    window = np.outer(hann, hann)
+    return window / window.sum()
+
+
+def scale_factors(num_scales: int, scale_step: float) -> np.ndarray:
+    """SiamFC's scale pyramid step ** [-(n-1)/2 .. (n-1)/2]."""
+    exponents = np.arange(num_scales) - (num_scales - 1) / 2.0
+    return scale_step ** exponents

@@ -1,0 +1,1 @@
+"""Trackers: the shared interface, and the SiamEvent online tracker."""

@@ -1,0 +1,139 @@
+"""The one ``Tracker`` interface every tracker shares (SiamEvent and all baselines).
+
+Evaluation only calls :meth:`Tracker.track_sequence`. Event trackers implement
+``init`` / ``update`` / ``track`` (siamfc-pytorch style) and inherit a
+``track_sequence`` built on them; frame trackers implement ``init_frame`` /
+``update_frame`` on images and inherit theirs.
+"""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from siamevent.errors import TrackingError
+from siamevent.events import EventStream
+
+
+@dataclass
+class TrackResult:
+    """Boxes per requested timestamp and the compute time each took (seconds)."""
+
+    boxes: np.ndarray  # (N, 4) x, y, w, h
+    timestamps_us: np.ndarray  # (N,)
+    compute_s: np.ndarray  # (N,) wall time of each init/update call
+    info: dict = field(default_factory=dict)
+
+    @property
+    def fps(self) -> float:
+        total = float(self.compute_s[1:].sum()) if len(self.compute_s) > 1 else 0.0
+        return (len(self.compute_s) - 1) / total if total > 0 else float("inf")
+
+
+def check_timestamps(timestamps) -> np.ndarray:
+    ts = np.asarray(timestamps, dtype=np.int64)
+    if ts.ndim != 1 or len(ts) == 0:
+        raise TrackingError("timestamps must be a non-empty 1-D list of microseconds")
+    if len(ts) > 1 and np.any(np.diff(ts) <= 0):
+        bad = int(np.flatnonzero(np.diff(ts) <= 0)[0]) + 1
+        raise TrackingError(
+            f"timestamps must increase strictly: row {bad} ({ts[bad]} us) does not follow "
+            f"row {bad - 1} ({ts[bad - 1]} us)"
+        )
+    return ts
+
+
+class Tracker(ABC):
+    """Base of every tracker. ``name`` is the key used in results and on the CLI."""
+
+    name: str = "tracker"
+    #: what the tracker reads from a sequence: "events", "frames" or "blur_N"
+    input_kind: str = "events"
+
+    @abstractmethod
+    def track_sequence(self, sequence, init_box=None, timestamps_us=None) -> TrackResult:
+        """Track through a :class:`~siamevent.data.sequence.Sequence`.
+
+        Defaults: the first GT row as init box and the sequence's GT timestamps.
+        The first returned box is the init box.
+        """
+
+
+class EventTracker(Tracker):
+    """A tracker fed by event windows: ``init(events, box, t)`` then ``update(events)``."""
+
+    input_kind = "events"
+
+    @abstractmethod
+    def init(self, events: EventStream, box, t_us: int) -> None:
+        """Start on ``box`` at time ``t_us``; ``events`` are those before ``t_us``."""
+
+    @abstractmethod
+    def update(self, events: EventStream, t_us: int) -> tuple[float, float, float, float]:
+        """Return the box at ``t_us`` given the events of the window ending at ``t_us``."""
+
+    def window(self, stream: EventStream, t_prev: int, t_now: int) -> EventStream:
+        """Events of one update: (t_prev, t_now] unless a subclass configures otherwise."""
+        return stream.slice_time_right_closed(t_prev, t_now)
+
+    def init_events(self, stream: EventStream, t_us: int) -> EventStream:
+        """Events used to build the template: everything up to and including ``t_us``."""
+        return stream.slice_time_right_closed(np.iinfo(np.int64).min, t_us)
+
+    def track(self, stream: EventStream, init_box, timestamps_us: Iterable[int]) -> Iterator[tuple]:
+        """Yield ``(t_us, box, compute_s)`` per timestamp; the first is the init box."""
+        ts = check_timestamps(list(timestamps_us))
+        start = time.perf_counter()
+        self.init(self.init_events(stream, int(ts[0])), init_box, int(ts[0]))
+        yield int(ts[0]), tuple(float(v) for v in init_box), time.perf_counter() - start
+        for t_prev, t_now in zip(ts[:-1], ts[1:]):
+            start = time.perf_counter()
+            box = self.update(self.window(stream, int(t_prev), int(t_now)), int(t_now))
+            yield int(t_now), tuple(float(v) for v in box), time.perf_counter() - start
+
+    def track_sequence(self, sequence, init_box=None, timestamps_us=None) -> TrackResult:
+        ts = sequence.timestamps_us if timestamps_us is None else check_timestamps(timestamps_us)
+        box = sequence.init_box if init_box is None else init_box
+        rows = list(self.track(sequence.events(), box, ts))
+        return TrackResult(
+            boxes=np.array([r[1] for r in rows], dtype=np.float64),
+            timestamps_us=np.array([r[0] for r in rows], dtype=np.int64),
+            compute_s=np.array([r[2] for r in rows], dtype=np.float64),
+        )
+
+
+class FrameTracker(Tracker):
+    """A tracker fed by images aligned with GT rows (clean frames or N-merged blur)."""
+
+    input_kind = "frames"
+
+    @abstractmethod
+    def init_frame(self, image: np.ndarray, box) -> None: ...
+
+    @abstractmethod
+    def update_frame(self, image: np.ndarray) -> tuple[float, float, float, float]: ...
+
+    def track_sequence(self, sequence, init_box=None, timestamps_us=None) -> TrackResult:
+        if timestamps_us is not None:
+            raise TrackingError(f"{self.name} reads one frame per GT row; custom timestamps are not supported")
+        images = sequence.frame_images(self.input_kind)
+        box = sequence.init_box if init_box is None else init_box
+        boxes, compute = [], []
+        for k, image in enumerate(images):
+            start = time.perf_counter()
+            if k == 0:
+                self.init_frame(image, box)
+                out = tuple(float(v) for v in box)
+            else:
+                out = self.update_frame(image)
+            compute.append(time.perf_counter() - start)
+            boxes.append(out)
+        return TrackResult(
+            boxes=np.array(boxes, dtype=np.float64),
+            timestamps_us=sequence.timestamps_us[: len(boxes)].copy(),
+            compute_s=np.array(compute, dtype=np.float64),
+        )
