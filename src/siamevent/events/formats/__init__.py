@@ -1,0 +1,1 @@
+"""One decoder per file format; :mod:`siamevent.events.io` picks between them by extension."""

@@ -1,0 +1,68 @@
+"""AEDAT 4 (iniVation DV) through the ``aedat`` package's ``Decoder``.
+
+The first event stream in the file is read; IMU, trigger and frame packets are skipped.
+A file cut off mid-packet yields the events of its complete packets, with a warning.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+
+from siamevent.errors import EventFormatError
+from siamevent.events.container import EventStream
+from siamevent.events.formats.common import (
+    import_optional,
+    library_errors,
+    rechunk,
+    require_magic,
+    stream_from_array,
+    warn_truncated,
+)
+
+MAGIC = b"#!AER-DAT4.0"
+
+
+def _open(path):
+    require_magic(path, MAGIC, "AEDAT 4")
+    aedat = import_optional("aedat", "aedat", path, "AEDAT 4")
+    with library_errors(path, "aedat"):
+        decoder = aedat.Decoder(str(path))
+        streams = decoder.id_to_stream()
+    event_ids = sorted(sid for sid, info in streams.items() if info.get("type") == "events")
+    if not event_ids:
+        kinds = sorted({info.get("type") for info in streams.values()})
+        raise EventFormatError(path, f"AEDAT 4 file holds no event stream (only {kinds})")
+    stream_id = event_ids[0]
+    return decoder, stream_id, streams[stream_id].get("width"), streams[stream_id].get("height")
+
+
+def _event_packets(path, decoder, stream_id) -> Iterator:
+    packets = iter(decoder)
+    while True:
+        try:
+            packet = next(packets)
+        except StopIteration:
+            return
+        except Exception as exc:  # the decoder fails on a packet cut short
+            warn_truncated(path, f"aedat stopped at a damaged packet ({exc})")
+            return
+        if packet.get("stream_id") == stream_id and "events" in packet:
+            yield packet["events"]
+
+
+def iter_aedat4_chunks(path, chunk_size: int, *, width=None, height=None) -> Iterator[EventStream]:
+    decoder, stream_id, file_width, file_height = _open(path)
+    width, height = width or file_width, height or file_height
+    for chunk in rechunk(_event_packets(path, decoder, stream_id), chunk_size):
+        yield stream_from_array(chunk, width, height, sort=False, source=path)
+
+
+def read_aedat4(path, *, width=None, height=None, sort=False) -> EventStream:
+    decoder, stream_id, file_width, file_height = _open(path)
+    packets = list(_event_packets(path, decoder, stream_id))
+    width, height = width or file_width, height or file_height
+    if not packets:
+        return EventStream.empty(width or 0, height or 0)
+    return stream_from_array(np.concatenate(packets), width, height, sort=sort, source=path)

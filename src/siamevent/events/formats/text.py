@@ -1,0 +1,176 @@
+"""Plain-text events, one per line: RPG's ``t x y p`` with ``t`` in seconds by default.
+
+* ``columns`` names the column order, comma-separated, from ``x``, ``y``, ``t``, ``p``
+  and ``_`` (skip that column), e.g. ``"x,y,p,t"`` or ``"t,x,y,p,_"``.
+* ``t_unit`` is one of ``s``, ``ms``, ``us``, ``ns``; times become ``round(t * scale)`` µs.
+* Values are separated by whitespace, or by commas if the first data line has one.
+* ``#`` lines are comments. A comment may declare ``width=W height=H columns=... t_unit=...``
+  (the writer here does), and a first line of column names (``t,x,y,p``,
+  ``timestamp``, ``polarity``...) sets ``columns`` when the caller did not.
+* A last line cut short (no final newline, too few values) is dropped with a warning.
+
+Seconds are parsed as float64, which is exact to the µs for times below 2**51 µs (71 years).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from collections.abc import Sequence
+
+import numpy as np
+
+from siamevent.errors import EventFormatError
+from siamevent.events.container import EventStream
+from siamevent.events.formats.common import warn_truncated
+from siamevent.io_utils import atomic_path
+
+TIME_UNIT_SCALE_TO_US = {"s": 1_000_000, "ms": 1_000, "us": 1, "ns": 1e-3}
+DEFAULT_COLUMNS = ("t", "x", "y", "p")
+DEFAULT_TIME_UNIT = "s"
+COLUMN_ALIASES = {
+    "x": "x", "y": "y", "t": "t", "p": "p", "_": "_",
+    "ts": "t", "time": "t", "timestamp": "t", "timestamps": "t",
+    "pol": "p", "polarity": "p", "on": "p",
+}
+HEADER_KEY = re.compile(r"\b(width|height|columns|t_unit)\s*[=:]\s*([\w,]+)")
+
+
+def parse_columns(spec: str | Sequence[str], *, source=None) -> tuple[str, ...]:
+    """``"x,y,p,t"`` -> ``("x", "y", "p", "t")``; each of x, y, t, p exactly once, ``_`` skips."""
+    names = [n.strip().lower() for n in (spec.split(",") if isinstance(spec, str) else spec)]
+    unknown = [n for n in names if n not in COLUMN_ALIASES]
+    if unknown:
+        raise EventFormatError(
+            source,
+            f"columns {spec!r}: unknown name(s) {unknown}; use x, y, t, p and _ (skip), e.g. 'x,y,p,t'",
+        )
+    names = [COLUMN_ALIASES[n] for n in names]
+    for field in ("x", "y", "t", "p"):
+        if names.count(field) != 1:
+            raise EventFormatError(
+                source, f"columns {spec!r}: '{field}' must appear exactly once (found {names.count(field)})"
+            )
+    return tuple(names)
+
+
+def check_time_unit(t_unit: str, *, source=None) -> str:
+    if t_unit not in TIME_UNIT_SCALE_TO_US:
+        raise EventFormatError(
+            source, f"t_unit {t_unit!r} is not one of {sorted(TIME_UNIT_SCALE_TO_US)}"
+        )
+    return t_unit
+
+
+def _is_number(token: str) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+def _first_bad_line(data_lines, delimiter, expected: int) -> str:
+    """Name the first line loadtxt choked on (only called on the error path)."""
+    for lineno, line in data_lines:
+        tokens = line.split(delimiter) if delimiter else line.split()
+        if len(tokens) != expected:
+            return f"line {lineno} has {len(tokens)} values, expected {expected}: {line.strip()!r}"
+        for token in tokens:
+            if not _is_number(token.strip()):
+                return f"line {lineno}: non-numeric value {token.strip()!r} in {line.strip()!r}"
+    return "unparseable text"
+
+
+def _declared_size(path, declared: dict[str, str], key: str) -> int | None:
+    if key not in declared:
+        return None
+    if not declared[key].isdigit():
+        raise EventFormatError(path, f"header comment declares {key}={declared[key]!r}; it must be a whole number")
+    return int(declared[key])
+
+
+def read_text(
+    path, *, columns=None, t_unit=None, width=None, height=None, sort=False
+) -> EventStream:
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise EventFormatError(path, f"not a text file (byte {exc.start} is not UTF-8); check the extension") from exc
+    declared: dict[str, str] = {}
+    data_lines: list[tuple[int, str]] = []
+    for lineno, line in enumerate(text.splitlines(), 1):
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if stripped.startswith("#"):
+            declared.update((k, v) for k, v in HEADER_KEY.findall(stripped) if k not in declared)
+            continue
+        data_lines.append((lineno, stripped))
+
+    delimiter = "," if data_lines and "," in data_lines[0][1] else None
+    if data_lines:
+        first_tokens = [tok.strip() for tok in (data_lines[0][1].split(delimiter) if delimiter else data_lines[0][1].split())]
+        if not any(_is_number(tok) for tok in first_tokens):
+            if columns is None:
+                columns = first_tokens
+            data_lines = data_lines[1:]
+    names = parse_columns(columns or declared.get("columns") or DEFAULT_COLUMNS, source=path)
+    unit = check_time_unit(t_unit or declared.get("t_unit") or DEFAULT_TIME_UNIT, source=path)
+    width = _declared_size(path, declared, "width") if width is None else width
+    height = _declared_size(path, declared, "height") if height is None else height
+
+    if data_lines and not text.endswith("\n"):
+        last_lineno, last = data_lines[-1]
+        count = len(last.split(delimiter) if delimiter else last.split())
+        if count < len(names):
+            warn_truncated(path, f"last line {last_lineno} has {count} of {len(names)} values")
+            data_lines = data_lines[:-1]
+    if not data_lines:
+        return EventStream.empty(width or 0, height or 0)
+
+    try:
+        table = np.loadtxt([line for _, line in data_lines], delimiter=delimiter, ndmin=2, dtype=np.float64)
+    except ValueError as exc:
+        raise EventFormatError(path, _first_bad_line(data_lines, delimiter, len(names))) from exc
+    if table.shape[1] != len(names):
+        raise EventFormatError(
+            path,
+            f"lines have {table.shape[1]} values but the columns spec names {len(names)} ({','.join(names)}); "
+            "pass columns (CLI: --columns), e.g. 't,x,y,p' or 't,x,y,p,_'",
+        )
+    finite = np.isfinite(table)
+    if not finite.all():
+        row, col = map(int, np.argwhere(~finite)[0])
+        raise EventFormatError(
+            path, f"line {data_lines[row][0]}: non-finite value {table[row, col]} in column '{names[col]}'"
+        )
+    fields = {name: table[:, i] for i, name in enumerate(names) if name != "_"}
+    fields["t"] = np.rint(fields["t"] * TIME_UNIT_SCALE_TO_US[unit])
+    return EventStream.from_arrays(**fields, width=width, height=height, sort=sort, source=path)
+
+
+def _format_time(t_us: int, unit: str) -> str:
+    if unit == "us":
+        return str(t_us)
+    digits = {"s": 6, "ms": 3}[unit]
+    sign = "-" if t_us < 0 else ""
+    whole, frac = divmod(abs(t_us), 10**digits)
+    return f"{sign}{whole}.{frac:0{digits}d}"
+
+
+def write_text(stream: EventStream, path, *, t_unit: str = DEFAULT_TIME_UNIT, block: int = 100_000) -> None:
+    """Write ``t x y p`` lines (exact decimal times) with a header naming the layout and sensor size."""
+    if t_unit not in ("s", "ms", "us"):
+        raise EventFormatError(path, f"t_unit {t_unit!r} cannot be written exactly; use s, ms or us")
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as handle:
+        handle.write(
+            f"# siamevent events: columns=t,x,y,p t_unit={t_unit} width={stream.width} height={stream.height}\n"
+        )
+        events = stream.events
+        for start in range(0, len(events), block):
+            part = events[start:start + block]
+            handle.writelines(
+                f"{_format_time(t, t_unit)} {x} {y} {p}\n"
+                for t, x, y, p in zip(part["t"].tolist(), part["x"].tolist(), part["y"].tolist(), part["p"].tolist())
+            )
