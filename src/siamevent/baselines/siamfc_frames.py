@@ -1,0 +1,77 @@
+"""SiamFC on images: the frame-based baseline of the paper's Tables I and II.
+
+The network is a ``SiamEventNet`` with ``representation="frames"`` (3-channel input),
+trained by siamevent's own pipeline; the search step is the shared
+:class:`~siamevent.tracking.siamese_core.SiameseLocator`, so SiamFC and SiamEvent
+differ only in their input. Crops follow SiamEvent's rectangular target region
+(``geometry.target_region_size``) resized to a square, rather than SiamFC's square
+``sqrt((w+p)(h+p))`` region, and pixels outside the image are zero rather than the
+mean colour: both as in the event tracker, so the comparison isolates the input.
+Images enter the network as raw BGR values 0..255, channels first (siamfc-pytorch
+feeds raw 0..255 values too).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from siamevent.crops import crop_image
+from siamevent.geometry import check_box, search_region_size, target_region_size
+from siamevent.tracking.base import FrameTracker
+
+SIAMFC_WEIGHTS_NAME = "siamfc"
+
+
+def load_frames_model(weights: str | os.PathLike | None = None):
+    """The frames network from ``weights`` or from the shipped ``weights/siamfc/model.pt``."""
+    from siamevent.tracking.pretrained import shipped_weights_path
+    from siamevent.training.checkpoint import load_model
+
+    path = shipped_weights_path(SIAMFC_WEIGHTS_NAME) if weights is None else weights
+    loaded = load_model(path)
+    return loaded[0] if isinstance(loaded, tuple) else loaded
+
+
+def image_tensor(crop: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.moveaxis(crop, -1, 0), dtype=np.float32)
+
+
+class SiamFCFrameTracker(FrameTracker):
+    """SiamFC search on clean frames (``frames``) or N-merged blur (``blur_8``, ``blur_16``)."""
+
+    def __init__(self, input_kind: str = "frames", weights: str | os.PathLike | None = None,
+                 config: str = "paper", name: str | None = None, net=None, **overrides):
+        from siamevent.tracking.config import tracker_preset
+        from siamevent.tracking.siamese_core import SiameseLocator
+
+        self.input_kind = input_kind
+        self.name = name or ("siamfc" if input_kind == "frames" else f"siamfc-{input_kind.replace('_', '')}")
+        net = load_frames_model(weights) if net is None else net
+        model_config = getattr(net, "config", None)
+        self.exemplar_size = int(getattr(model_config, "exemplar_size", 127))
+        self.instance_size = int(getattr(model_config, "instance_size", 255))
+        self.config = tracker_preset(config, **overrides)
+        self.locator = SiameseLocator(net, self.config, self.exemplar_size, self.instance_size)
+        self._state = None
+
+    def init_frame(self, image: np.ndarray, box) -> None:
+        x, y, w, h = check_box(box)
+        cx, cy = x + w / 2, y + h / 2
+        rw, rh = target_region_size(w, h)
+        self.locator.set_template(image_tensor(crop_image(image, cx, cy, rw, rh, self.exemplar_size)))
+        self._state = (cx, cy, w, h)
+
+    def update_frame(self, image: np.ndarray) -> tuple[float, float, float, float]:
+        cx, cy, w, h = self._state
+        sw, sh = search_region_size(w, h, self.exemplar_size, self.instance_size)
+        search = np.stack([
+            image_tensor(crop_image(image, cx, cy, sw * s, sh * s, self.instance_size))
+            for s in self.locator.scales
+        ])
+        height, width = image.shape[:2]
+        location = self.locator.locate(search, (cx, cy), (w, h), (sw, sh), sensor_size=(width, height))
+        (cx, cy), (w, h) = location.center, location.target_size
+        self._state = (cx, cy, w, h)
+        return cx - w / 2, cy - h / 2, w, h

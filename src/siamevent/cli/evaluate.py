@@ -1,0 +1,74 @@
+"""``siamevent evaluate --dataset DIR --trackers a,b --out OUT``: run and score trackers on a dataset."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "evaluate",
+        help="run trackers on every sequence of a dataset and score them",
+        description=(
+            "Run each tracker on each sequence directory under DIR and write got10k-style result "
+            "files OUT/<tracker>/<sequence>.txt and _time.txt, OUT/results.json, OUT/results.md "
+            "and the success / precision plots."
+        ),
+    )
+    parser.add_argument("--dataset", required=True, metavar="DIR", help="directory of sequence directories")
+    parser.add_argument("--trackers", required=True, metavar="NAMES",
+                        help="comma-separated tracker names (siamevent, siamfc, siamfc-blur8, siamfc-blur16, "
+                        "mitrokhin, csrt, kcf, csrt-frames, kcf-frames)")
+    parser.add_argument("--out", required=True, metavar="OUT", help="output directory")
+    parser.add_argument("--workers", type=int, default=2, metavar="N",
+                        help="parallel worker processes over sequences (default 2)")
+    parser.add_argument("--sequences", default=None, metavar="A,B", help="only these sequences (default: all)")
+    parser.add_argument("--streaming", action="store_true",
+                        help="also run the latency-aware streaming evaluation and report it beside the offline one")
+    parser.add_argument("--speed-factor", type=float, default=1.0, metavar="F",
+                        help="streaming: multiply measured compute times by F (default 1)")
+    parser.add_argument("--include-first", action="store_true",
+                        help="score the first (init) frame too, as OTB does (default: excluded, as GOT-10k)")
+    parser.add_argument("--weights", default=None, metavar="PATH", help="checkpoint for the siamevent tracker")
+    parser.add_argument("--siamfc-weights", default=None, metavar="PATH",
+                        help="checkpoint for the siamfc* trackers (default: the shipped weights/siamfc/model.pt)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+
+    from siamevent.errors import SiamEventError
+    from siamevent.evaluation.experiment import run_experiment
+    from siamevent.evaluation.registry import parse_tracker_names
+    from siamevent.evaluation.report import overall_table
+    from siamevent.evaluation.streaming import StreamingOptions
+
+    names = parse_tracker_names(args.trackers)
+    if args.workers < 1:
+        raise SiamEventError(f"--workers must be at least 1, got {args.workers}")
+    options = {}
+    if args.weights:
+        options["siamevent"] = {"weights": args.weights}
+    if args.siamfc_weights:
+        for name in ("siamfc", "siamfc-blur8", "siamfc-blur16"):
+            options[name] = {"weights": args.siamfc_weights}
+    sequences = [s.strip() for s in args.sequences.split(",") if s.strip()] if args.sequences else None
+
+    def report_failure(tracker: str, message: str) -> None:
+        print(f"siamevent evaluate: {tracker} failed: {message}", file=sys.stderr)
+
+    result = run_experiment(
+        args.dataset, names, args.out, workers=args.workers, sequences=sequences,
+        streaming=StreamingOptions(speed_factor=args.speed_factor) if args.streaming else None,
+        tracker_options=options, skip_first=not args.include_first,
+        progress=sys.stderr.isatty(), on_failure=report_failure,
+    )
+    if result.trackers:
+        print(overall_table({n: s.overall.scores() for n, s in result.trackers.items()}, result.total_fps))
+        streamed = {n: s.overall_streaming.scores() for n, s in result.trackers.items() if s.streaming}
+        if streamed:
+            print("\nstreaming:")
+            print(overall_table(streamed))
+    print(f"results: {args.out}/results.json, {args.out}/results.md")
+    return 1 if not result.trackers else 0

@@ -1,0 +1,73 @@
+"""``siamevent evaluate`` end to end on two tiny generated sequences."""
+
+import json
+
+import numpy as np
+import pytest
+
+from siamevent.cli import main
+from test_baselines import HEIGHT, WIDTH, moving_square_events
+
+pytest.importorskip("siamevent.events.io")
+
+
+def make_dataset(root, names=("alpha", "beta")):
+    import cv2
+
+    from siamevent.data.sequence import Sequence
+
+    ts = np.arange(1, 11) * 10_000
+    gt = np.array([[20 + k, 28, 16, 16] for k in range(1, 11)], float)
+    gt[4] = np.nan  # out of view: skipped by the metrics
+
+    def write_frames(folder):
+        (folder / "frames").mkdir()
+        for k in range(len(ts)):
+            image = np.zeros((HEIGHT, WIDTH, 3), np.uint8)
+            image[28:44, 21 + k:37 + k] = 255
+            cv2.imwrite(str(folder / "frames" / f"{k:06d}.png"), image)
+
+    for seed, name in enumerate(names):
+        Sequence.create(root / name, moving_square_events(seed=seed, steps=10), gt, ts,
+                        {"source": "test"}, extra_writer=write_frames)
+    return root
+
+
+def test_evaluate_writes_results_and_reports_missing_weights(tmp_path, capsys):
+    dataset = make_dataset(tmp_path / "data")
+    out = tmp_path / "out"
+    rc = main(["evaluate", "--dataset", str(dataset), "--trackers", "kcf,csrt-frames,siamfc",
+               "--out", str(out), "--workers", "2", "--streaming",
+               "--siamfc-weights", str(tmp_path / "missing.pt")])
+    captured = capsys.readouterr()
+    assert rc == 0
+    failure_lines = [line for line in captured.err.splitlines() if "siamfc failed" in line]
+    assert len(failure_lines) == 1 and "missing.pt" in failure_lines[0]
+    assert "Traceback" not in captured.err
+    for tracker in ("kcf", "csrt-frames"):
+        for seq in ("alpha", "beta"):
+            rows = (out / tracker / f"{seq}.txt").read_text().splitlines()
+            assert len(rows) == 10 and len(rows[0].split(",")) == 4
+            assert len((out / tracker / f"{seq}_time.txt").read_text().splitlines()) == 10
+            assert (out / "streaming" / tracker / f"{seq}.txt").is_file()
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["trackers"]) == {"kcf", "csrt-frames"} and "siamfc" in results["failures"]
+    overall = results["trackers"]["csrt-frames"]["overall"]
+    for key in ("success_score", "precision_score", "success_rate", "precision_20", "normalized_precision", "fps"):
+        assert key in overall
+    assert overall["success_rate"] > 0.5  # a bright square on black is easy for CSRT
+    assert overall["num_frames"] == 2 * 8  # 10 rows - init - one NaN row, two sequences
+    assert "streaming" in results["trackers"]["kcf"]
+    markdown = (out / "results.md").read_text()
+    assert "| csrt-frames |" in markdown and "alpha" in markdown and "Offline vs streaming" in markdown
+    for plot in ("success_plot.png", "precision_plot.png"):
+        assert (out / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_evaluate_rejects_unknown_tracker_and_sequence(tmp_path, capsys):
+    dataset = make_dataset(tmp_path / "data", names=("alpha",))
+    assert main(["evaluate", "--dataset", str(dataset), "--trackers", "nope", "--out", str(tmp_path / "o")]) == 1
+    assert "unknown tracker" in capsys.readouterr().err
+    assert main(["evaluate", "--dataset", str(dataset), "--trackers", "kcf", "--sequences", "zeta",
+                 "--out", str(tmp_path / "o"), "--workers", "1"]) == 1
+    assert "zeta" in capsys.readouterr().err

@@ -1,0 +1,85 @@
+"""Metrics against hand-computed values (got10k / OTB semantics)."""
+
+import numpy as np
+import pytest
+
+from siamevent.evaluation.metrics import (
+    PAPER_PRECISION_THRESHOLDS,
+    SUCCESS_THRESHOLDS,
+    center_error,
+    evaluate_boxes,
+    iou,
+    mean_curves,
+    normalized_center_error,
+    precision_curve,
+    sequence_curves,
+    success_curve,
+)
+
+
+def test_iou_hand_computed():
+    a = np.array([[0, 0, 10, 10], [0, 0, 10, 10], [0, 0, 10, 10], [0, 0, 4, 4]], float)
+    b = np.array([[5, 5, 10, 10], [0, 0, 10, 10], [20, 20, 5, 5], [1, 1, 2, 2]], float)
+    np.testing.assert_allclose(iou(a, b), [25 / 175, 1.0, 0.0, 4 / 16], atol=1e-12)
+
+
+def test_iou_of_nan_prediction_is_zero():
+    assert iou([[np.nan] * 4], [[0, 0, 10, 10]])[0] == 0.0
+
+
+def test_center_error_uses_x_plus_half_width():
+    # centres (5, 5) and (3+6, 4+4) -> offset (4, 3) -> 5 px
+    assert center_error([[0, 0, 10, 10]], [[3, 4, 12, 8]])[0] == pytest.approx(5.0)
+
+
+def test_success_curve_counts_strictly_greater():
+    ious = np.array([0.5])
+    curve = success_curve(ious)
+    assert curve[10] == 0.0  # threshold 0.5: 0.5 is not > 0.5
+    assert curve[9] == 1.0  # threshold 0.45
+    # [0,0,10,10] vs [0,0,10,20]: IoU exactly 0.5 -> thresholds 0..0.45 pass, 10 of 21
+    scores = evaluate_boxes(np.array([[0, 0, 1, 1], [0, 0, 10, 10]]), np.array([[0, 0, 1, 1], [0, 0, 10, 20]]))
+    assert scores.success_score == pytest.approx(10 / 21)
+    assert scores.success_rate == 0.0
+
+
+def test_precision_counts_at_most_threshold():
+    curve = precision_curve([20.0])
+    assert curve[20] == 1.0 and curve[19] == 0.0
+    pred = np.array([[0, 0, 10, 10], [20, 0, 10, 10], [21, 0, 10, 10]], float)
+    gt = np.array([[0, 0, 10, 10]] * 3, float)
+    assert evaluate_boxes(pred, gt).precision_20 == pytest.approx(0.5)  # init row skipped; 20 ok, 21 not
+
+
+def test_normalized_precision_divides_by_gt_size_per_axis():
+    # offset (5, 0) on a GT of width 10 -> 0.5: only the last threshold (0.5) passes, 1 of 51
+    err = normalized_center_error([[5, 0, 10, 20]], [[0, 0, 10, 20]])
+    assert err[0] == pytest.approx(0.5)
+    scores = evaluate_boxes([[0, 0, 10, 20], [5, 0, 10, 20]], [[0, 0, 10, 20], [0, 0, 10, 20]])
+    assert scores.normalized_precision == pytest.approx(1 / 51)
+
+
+def test_paper_precision_score_uses_diagonal():
+    # GT 30x40 -> diagonal 50; error 25 -> 0.5; thresholds 0.5..1.0 pass: 26 of 51
+    assert len(PAPER_PRECISION_THRESHOLDS) == 51
+    scores = evaluate_boxes([[0, 0, 30, 40], [15, 20, 30, 40]], [[0, 0, 30, 40], [0, 0, 30, 40]])
+    assert scores.precision_score == pytest.approx(26 / 51)
+
+
+def test_nan_gt_rows_and_first_row_are_skipped():
+    gt = np.array([[0, 0, 10, 10], [np.nan] * 4, [0, 0, 10, 10]])
+    pred = np.array([[50, 50, 10, 10], [0, 0, 10, 10], [0, 0, 10, 10]])
+    skipped = sequence_curves(pred, gt)
+    assert skipped.num_frames == 1 and skipped.success_rate == 1.0
+    assert skipped.success_score == pytest.approx(20 / 21)  # IoU 1 is not > threshold 1.0
+    kept = sequence_curves(pred, gt, skip_first=False)
+    assert kept.num_frames == 2 and kept.success_rate == 0.5
+
+
+def test_mean_curves_weights_sequences_equally():
+    gt = np.array([[0, 0, 10, 10]] * 5, float)
+    perfect = sequence_curves(gt, gt)
+    lost = sequence_curves(gt[:2] + [100, 100, 0, 0], gt[:2])
+    assert perfect.num_frames == 4 and lost.num_frames == 1
+    assert mean_curves([perfect, lost]).success_rate == pytest.approx(0.5)
+    assert np.allclose(mean_curves([perfect]).success, np.where(SUCCESS_THRESHOLDS < 1, 1.0, 0.0))
