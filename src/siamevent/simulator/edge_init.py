@@ -1,0 +1,63 @@
+"""Target edge initialisation (SiamEvent, Sec. 3.3).
+
+The paper moves the simulator's virtual camera over the first frame,
+horizontally then vertically, by 0.01 x (target width + height) pixels, so that
+the target's edges of every orientation fire, not only those across the motion.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from siamevent.errors import SimulationError
+from siamevent.events.container import EventStream
+from siamevent.geometry import check_box
+from siamevent.simulator.config import SimulatorConfig
+from siamevent.simulator.esim import EventSimulator, to_grayscale
+
+
+def camera_path(shift_px: float, steps: int) -> list[tuple[float, float]]:
+    """Image offsets (dx, dy): from rest, ``steps`` moves right to ``shift_px``, then ``steps`` down."""
+    offsets = [(0.0, 0.0)]
+    offsets += [(shift_px * k / steps, 0.0) for k in range(1, steps + 1)]
+    offsets += [(shift_px, shift_px * k / steps) for k in range(1, steps + 1)]
+    return offsets
+
+
+def target_edge_events(
+    frame: np.ndarray,
+    box,
+    t_us: int = 0,
+    config: SimulatorConfig = SimulatorConfig(),
+    shift_fraction: float = 0.01,
+    steps: int = 8,
+    duration_us: int = 10_000,
+) -> EventStream:
+    """Events of a virtual camera sweep over ``frame``, timestamped in ``(t_us - duration_us, t_us]``.
+
+    ``box`` is the target ``x, y, w, h``; only its size matters (it sets the sweep
+    length). Events are in full sensor coordinates; the tracker crops them.
+    """
+    _, _, box_w, box_h = check_box(box, "target_edge_events: box")
+    if steps < 1:
+        raise SimulationError(f"target_edge_events: steps must be >= 1, got {steps}")
+    if not shift_fraction > 0:
+        raise SimulationError(f"target_edge_events: shift_fraction must be > 0, got {shift_fraction}")
+    num_moves = 2 * steps
+    if duration_us < num_moves:
+        raise SimulationError(
+            f"target_edge_events: duration_us={duration_us} is shorter than the {num_moves} "
+            "camera moves (1 us each at least); raise duration_us or lower steps"
+        )
+    image = to_grayscale(frame).astype(np.float32)
+    height, width = image.shape
+    simulator = EventSimulator(width, height, config)
+    t_start = int(t_us) - int(duration_us)
+    chunks = []
+    for k, (dx, dy) in enumerate(camera_path(shift_fraction * (box_w + box_h), steps)):
+        warp = np.float32([[1, 0, dx], [0, 1, dy]])
+        moved = cv2.warpAffine(image, warp, (width, height), flags=cv2.INTER_LINEAR,
+                               borderMode=cv2.BORDER_REPLICATE)
+        chunks.append(simulator.feed(moved, t_start + round(k * duration_us / num_moves)).events)
+    return EventStream(np.concatenate(chunks), width, height)
