@@ -1,0 +1,349 @@
+"""Numba fast paths: the same embeddings as the torch modules, straight from NumPy arrays.
+
+Each embedding runs in one pass over the events. Large inputs are split into
+one chunk per thread: the first chunk accumulates straight into the
+``(C, H, W)`` output and every other chunk into a private partial of the same
+shape, which a final pass adds in. Small inputs (a tracker's crop) use one
+chunk and touch no memory beyond the output.
+
+Equality with the modules: the fast paths use the same float64 time
+normalisation, the same float32 kernel arithmetic and float32 accumulation, so
+they agree with ``module.forward`` up to float32 summation order (counts are
+exact). A learned EST kernel is interpolated from
+:meth:`EventSpikeTensor.kernel_table`; see :class:`KernelTable` for its error.
+"""
+
+from __future__ import annotations
+
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import numba as nb
+import numpy as np
+from numba import types
+from numba.extending import overload
+
+from siamevent.errors import ConfigError, EventValidationError
+from siamevent.representations.kernels import KernelTable
+from siamevent.representations.registry import REPRESENTATIONS
+
+#: below this many events per thread, a second thread costs more than it saves
+MIN_EVENTS_PER_THREAD = 32768
+
+_pool: ThreadPoolExecutor | None = None
+_pool_lock = threading.Lock()
+
+
+def num_threads() -> int:
+    """Threads the fast paths use: numba's setting, so ``NUMBA_NUM_THREADS`` governs both."""
+    return max(1, int(nb.config.NUMBA_NUM_THREADS))
+
+
+def _run_chunks(function, bounds, args_for):
+    """Run ``function(*args_for(c, start, stop))`` per chunk; chunk 0 in the calling thread.
+
+    The kernels are ``nogil`` numba functions on plain threads rather than
+    ``parallel=True`` prange loops: on a shared, oversubscribed machine numba's
+    OpenMP layer spin-waits at every barrier and ran slower than a single
+    thread (docs/performance.md); plain threads degrade gracefully instead.
+    """
+    global _pool
+    if len(bounds) == 1:
+        return [function(*args_for(0, *bounds[0]))]
+    with _pool_lock:
+        if _pool is None:
+            _pool = ThreadPoolExecutor(max_workers=num_threads(), thread_name_prefix="siamevent-embed")
+    futures = [_pool.submit(function, *args_for(c, *b)) for c, b in enumerate(bounds) if c]
+    first = function(*args_for(0, *bounds[0]))
+    return [first] + [f.result() for f in futures]
+
+
+def _split(n: int, parts: int) -> list[tuple[int, int]]:
+    step = -(-n // parts)
+    return [(c * step, min(n, (c + 1) * step)) for c in range(parts) if c * step < n]
+
+
+@nb.njit(cache=True, nogil=True)
+def _time_range(t, start, stop):
+    low, high = np.inf, -np.inf
+    for i in range(start, stop):
+        value = np.float64(t[i])
+        low = min(low, value)
+        high = max(high, value)
+    return low, high
+
+
+def _grid_index(value, size):
+    """Pixel index ``floor(value)`` when it lies in ``[0, size)``, else -1 (NaN included)."""
+    as_float = float(value)
+    return int(as_float) if 0.0 <= as_float < size else -1
+
+
+@overload(_grid_index, jit_options={"cache": True})
+def _grid_index_overload(value, size):
+    # integer coordinates skip the float round trip; this is the common, hot case
+    if isinstance(value, types.Integer):
+        def integer_index(value, size):
+            index = np.int64(value)
+            return index if index >= 0 and index < size else -1
+        return integer_index
+
+    def float_index(value, size):
+        # NaN fails both comparisons; for value >= 0 truncation is floor
+        as_float = np.float64(value)
+        return np.int64(as_float) if as_float >= 0.0 and as_float < size else -1
+    return float_index
+
+
+@nb.njit(cache=True, nogil=True)
+def _in_window(t, t0, t1):
+    """t0 <= t <= t1, False for NaN."""
+    return t >= t0 and t <= t1
+
+
+@nb.njit(cache=True, nogil=True)
+def _inverse_span(t0, t1):
+    """1 / (t1 - t0), 0 for a zero-length window so every event maps to time 0."""
+    return 1.0 / (t1 - t0) if t1 > t0 else 0.0
+
+
+@nb.njit(cache=True, nogil=True)
+def _est_trilinear(x, y, t, p, start, stop, t0, t1, bins, buffer):
+    _, height, width = buffer.shape
+    slope = np.float32(bins - 1)
+    centres = np.arange(bins).astype(np.float32) / np.float32(bins - 1)
+    inverse_span = _inverse_span(t0, t1)
+    buffer[:] = 0.0
+    for i in range(start, stop):
+        column = _grid_index(x[i], width)
+        row = _grid_index(y[i], height)
+        time64 = np.float64(t[i])
+        if column < 0 or row < 0 or not _in_window(time64, t0, t1):
+            continue
+        time = np.float32((time64 - t0) * inverse_span)
+        # only the two bins around the event have a non-zero trilinear weight
+        first = min(np.int64(time * slope), bins - 2)
+        offset = bins * np.int64(p[i] > 0)
+        for k in range(first, first + 2):
+            weight = np.float32(1.0) - slope * abs(time - centres[k])
+            buffer[offset + k, row, column] += time * max(weight, np.float32(0.0))
+
+
+@nb.njit(cache=True, nogil=True)
+def _est_table(x, y, t, p, start, stop, t0, t1, bins, table, resolution, support_low, support_high, buffer):
+    _, height, width = buffer.shape
+    nodes_per_unit = (bins - 1) * resolution
+    inverse_span = _inverse_span(t0, t1)
+    buffer[:] = 0.0
+    for i in range(start, stop):
+        column = _grid_index(x[i], width)
+        row = _grid_index(y[i], height)
+        time64 = np.float64(t[i])
+        if column < 0 or row < 0 or not _in_window(time64, t0, t1):
+            continue
+        time = np.float32((time64 - t0) * inverse_span)
+        # offset u = time - k/(B-1) sits at node position (u + 1) * nodes_per_unit, so all
+        # bins share one fractional part and bin k is ``resolution`` nodes left of bin k-1
+        position = (np.float64(time) + 1.0) * nodes_per_unit
+        node = np.int64(position)
+        frac = position - node
+        offset = bins * np.int64(p[i] > 0)
+        for k in range(bins):
+            j = node - k * resolution
+            if j + 1 < support_low or j > support_high:
+                continue
+            value = table[j] + frac * (table[j + 1] - table[j])
+            buffer[offset + k, row, column] += time * np.float32(value)
+
+
+@nb.njit(cache=True, nogil=True)
+def _voxel(x, y, t, p, start, stop, t0, t1, bins, buffer):
+    _, height, width = buffer.shape
+    span = t1 - t0
+    buffer[:] = 0.0
+    for i in range(start, stop):
+        column = _grid_index(x[i], width)
+        row = _grid_index(y[i], height)
+        time64 = np.float64(t[i])
+        if column < 0 or row < 0 or not _in_window(time64, t0, t1):
+            continue
+        # tonic's exact expression, division included, so bin edges round the same way
+        scaled = bins * (time64 - t0) / span if span > 0 else 0.0
+        if scaled >= bins:
+            continue
+        lower = np.int64(scaled)
+        frac = scaled - lower
+        sign = 1.0 if p[i] > 0 else -1.0
+        buffer[lower, row, column] += np.float32(sign * (1.0 - frac))
+        if lower + 1 < bins:
+            buffer[lower + 1, row, column] += np.float32(sign * frac)
+
+
+@nb.njit(cache=True, nogil=True)
+def _count(x, y, t, p, start, stop, t0, t1, by_polarity, buffer):
+    _, height, width = buffer.shape
+    buffer[:] = 0.0
+    for i in range(start, stop):
+        column = _grid_index(x[i], width)
+        row = _grid_index(y[i], height)
+        if column < 0 or row < 0 or not _in_window(np.float64(t[i]), t0, t1):
+            continue
+        channel = np.int64(p[i] > 0) if by_polarity else 0
+        buffer[channel, row, column] += np.float32(1.0)
+
+
+@nb.njit(cache=True, nogil=True)
+def _add_chunks(out, partials, start, stop):
+    """out.flat[start:stop] += the sum of every partial's same span."""
+    flat_out = out.reshape(-1)
+    for k in range(partials.shape[0]):
+        flat_partial = partials[k].reshape(-1)
+        for i in range(start, stop):
+            flat_out[i] += flat_partial[i]
+
+
+def _as_field(values, name: str, length: int | None) -> np.ndarray:
+    arr = np.asarray(values)
+    if arr.ndim != 1:
+        raise EventValidationError(f"embed_fast: field '{name}' must be one-dimensional, got shape {arr.shape}")
+    if arr.dtype.kind not in "iufb":
+        raise EventValidationError(f"embed_fast: field '{name}' must be numeric, got dtype {arr.dtype}")
+    if length is not None and len(arr) != length:
+        raise EventValidationError(
+            f"embed_fast: field '{name}' has {len(arr)} events but 'x' has {length}; pass equal-length arrays"
+        )
+    return arr
+
+
+def _check_out(out, shape) -> np.ndarray:
+    if out is None:
+        return np.empty(shape, dtype=np.float32)
+    if (not isinstance(out, np.ndarray) or out.shape != shape or out.dtype != np.float32
+            or not out.flags.c_contiguous or not out.flags.writeable):
+        got = (out.shape, out.dtype) if isinstance(out, np.ndarray) else type(out).__name__
+        raise EventValidationError(
+            f"embed_fast: out must be a writeable C-contiguous float32 array of shape {shape}, got {got}"
+        )
+    return out
+
+
+class FastEmbedder:
+    """A reusable fast embedding: ``kind`` is ``"est"``, ``"count1"``, ``"count2"`` or ``"voxel"``.
+
+    ``bins`` is EST's bins per polarity or the voxel grid's bins; ``kernel`` is an
+    EST kernel table (``None``: the exact trilinear kernel). Build one from a
+    module with :meth:`from_module` so the tracker embeds with whatever kernel
+    the trained model holds. Keeps its scratch buffers between calls.
+    """
+
+    KINDS = ("est", "count1", "count2", "voxel")
+
+    def __init__(self, kind: str, bins: int = 9, kernel: KernelTable | None = None):
+        if kind not in self.KINDS:
+            raise ConfigError(f"FastEmbedder: unknown kind {kind!r}; choose one of {list(self.KINDS)}")
+        if kernel is not None and kind != "est":
+            raise ConfigError(f"FastEmbedder: a kernel table applies to 'est' only, not {kind!r}")
+        if kernel is not None and kernel.bins != bins:
+            raise ConfigError(f"FastEmbedder: kernel table has {kernel.bins} bins but bins={bins}; pass matching bins")
+        minimum = 2 if kind == "est" else 1
+        if kind in ("est", "voxel") and (int(bins) != bins or bins < minimum):
+            raise ConfigError(f"FastEmbedder: {kind} needs an integer bins >= {minimum}, got {bins!r}")
+        self.kind = kind
+        self.bins = int(bins)
+        self.kernel = kernel
+        self.num_channels = {"est": 2 * self.bins, "count1": 1, "count2": 2, "voxel": self.bins}[kind]
+        self._scratch: np.ndarray | None = None
+        if kernel is not None:
+            nonzero = np.flatnonzero(kernel.values)
+            self._support = (int(nonzero[0]), int(nonzero[-1])) if len(nonzero) else (1, -1)
+            # one extra node so interpolation at u = 1 (frac = 0) may read table[j + 1]
+            self._table = np.append(kernel.values, np.float32(0.0))
+
+    @classmethod
+    def from_name(cls, name: str, bins: int = 9, kernel: KernelTable | None = None) -> "FastEmbedder":
+        """The fast path of ``make_representation(name, bins)``."""
+        if name not in REPRESENTATIONS:
+            raise ConfigError(f"unknown representation {name!r}; choose one of {list(REPRESENTATIONS)}")
+        if name == "est":
+            return cls("est", kernel.bins if kernel is not None else bins, kernel)
+        if kernel is not None:
+            raise ConfigError(f"a kernel table applies to 'est' only, not {name!r}")
+        return cls("voxel", 2) if name == "voxel2" else cls(name)
+
+    @classmethod
+    def from_module(cls, module, resolution: int = 256) -> "FastEmbedder":
+        """Match a representation module, tabulating an EST's current kernel at ``resolution``."""
+        from siamevent.representations.est import EventSpikeTensor
+        from siamevent.representations.images import EventCountImage, PolarityCountImage
+        from siamevent.representations.voxel import VoxelGrid
+
+        if isinstance(module, EventSpikeTensor):
+            return cls("est", module.bins, module.kernel_table(resolution))
+        if isinstance(module, VoxelGrid):
+            return cls("voxel", module.bins)
+        if isinstance(module, PolarityCountImage):
+            return cls("count2")
+        if isinstance(module, EventCountImage):
+            return cls("count1")
+        raise ConfigError(f"FastEmbedder.from_module: no fast path for {type(module).__name__}")
+
+    def __call__(self, x, y, t, p, height: int, width: int, t0=None, t1=None, out=None) -> np.ndarray:
+        """Embed one event set into a ``(num_channels, height, width)`` float32 array."""
+        from siamevent.representations.batch import check_grid
+
+        height, width = check_grid(height, width)
+        x = _as_field(x, "x", None)
+        y, t, p = (_as_field(v, k, len(x)) for v, k in ((y, "y"), (t, "t"), (p, "p")))
+        out = _check_out(out, (self.num_channels, height, width))
+        n = len(x)
+        # a second chunk costs a zeroing and an adding pass over a whole output-sized partial
+        per_chunk = max(MIN_EVENTS_PER_THREAD, self.num_channels * height * width // 2)
+        bounds = _split(n, max(1, min(num_threads(), n // per_chunk)))
+        if n and (t0 is None or t1 is None):
+            ranges = _run_chunks(_time_range, bounds, lambda c, start, stop: (t, start, stop))
+            t0 = min(r[0] for r in ranges) if t0 is None else t0
+            t1 = max(r[1] for r in ranges) if t1 is None else t1
+        t0 = 0.0 if t0 is None else float(t0)
+        t1 = t0 if t1 is None else float(t1)
+        if not (np.isfinite(t0) and np.isfinite(t1) and t1 >= t0):
+            raise EventValidationError(f"embed_fast: the window must satisfy t0 <= t1, got t0={t0}, t1={t1}")
+        if n == 0:
+            out[:] = 0.0
+            return out
+        # chunk 0 accumulates straight into ``out``; further chunks into private partials
+        partials = self._partials_for((len(bounds) - 1, self.num_channels, height, width))
+        buffers = [out, *partials]
+        if self.kind == "est" and self.kernel is None:
+            kernel, extra = _est_trilinear, (self.bins,)
+        elif self.kind == "est":
+            kernel = _est_table
+            extra = (self.bins, self._table, self.kernel.resolution, *self._support)
+        elif self.kind == "voxel":
+            kernel, extra = _voxel, (self.bins,)
+        else:
+            kernel, extra = _count, (self.kind == "count2",)
+        _run_chunks(kernel, bounds,
+                    lambda c, start, stop: (x, y, t, p, start, stop, t0, t1, *extra, buffers[c]))
+        if len(partials):
+            _run_chunks(_add_chunks, _split(out.size, len(bounds)),
+                        lambda c, start, stop: (out, partials, start, stop))
+        return out
+
+    def _partials_for(self, shape) -> np.ndarray:
+        if self._scratch is None or self._scratch.shape != shape:
+            self._scratch = np.empty(shape, dtype=np.float32)
+        return self._scratch
+
+
+def embed_fast(name: str, x, y, t, p, height: int, width: int, t0=None, t1=None,
+               kernel: KernelTable | None = None, out=None, *, bins: int = 9) -> np.ndarray:
+    """The fast path of ``make_representation(name, bins)``: a ``(C, H, W)`` float32 array.
+
+    ``kernel`` (EST only) is a :class:`KernelTable`, e.g. ``module.kernel_table()``;
+    without one EST uses the exact trilinear kernel. ``out`` may be a
+    preallocated output, which is overwritten and returned.
+    """
+    return FastEmbedder.from_name(name, bins, kernel)(x, y, t, p, height, width, t0, t1, out)
+
+
+__all__ = ["FastEmbedder", "MIN_EVENTS_PER_THREAD", "embed_fast", "num_threads"]
