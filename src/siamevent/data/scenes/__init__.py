@@ -1,0 +1,1 @@
+"""Building blocks of the procedural scene generator: textures, sprites, trajectories, compositing."""
