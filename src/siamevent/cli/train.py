@@ -1,0 +1,65 @@
+"""``siamevent train``: train SiamEventNet (or the SiamFC-on-frames baseline) from a preset or config file."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "train",
+        help="train the Siamese network on event (or frame) pairs",
+        description="Train from a preset (fast, paper) or a saved .json/.yaml config. "
+                    "Multi-GPU/CPU: torchrun --nproc_per_node N -m siamevent.cli train ...",
+    )
+    parser.add_argument("--config", help="preset name (fast, paper) or config path; "
+                                          "default with --resume: OUT/config.json")
+    parser.add_argument("--out", required=True, help="run directory (checkpoints, config.json, train_log.jsonl)")
+    parser.add_argument("--data", help="dataset directory of sequence dirs (default: procedural scenes)")
+    parser.add_argument("--resume", action="store_true", help="continue exactly from OUT/last.pt")
+    parser.add_argument("--epochs", type=int, help="override train.epochs")
+    parser.add_argument("--epoch-size", type=int, help="override train.epoch_size (pairs per epoch)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override any field, e.g. --set model.representation=count2 "
+                             "--set train.pairs.edge_init=false (repeatable)")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.set_defaults(func=run)
+
+
+def build_config(args: argparse.Namespace):
+    """The ExperimentConfig these arguments describe."""
+    from pathlib import Path
+
+    from siamevent.errors import ConfigError
+    from siamevent.training.config import ExperimentConfig, load_experiment_config
+
+    if args.config:
+        config = load_experiment_config(args.config)
+    elif args.resume:
+        config = ExperimentConfig.load(Path(args.out) / "config.json")
+    else:
+        raise ConfigError("siamevent train needs --config fast|paper|PATH (or --resume with an existing --out)")
+    overrides = list(args.set)
+    if args.epochs is not None:
+        overrides.append(f"train.epochs={args.epochs}")
+    if args.epoch_size is not None:
+        overrides.append(f"train.epoch_size={args.epoch_size}")
+    if overrides:
+        config = config.with_overrides(overrides)
+    if args.data:
+        config = config.replace(train=config.train.replace(source="dataset", data_dir=str(args.data)))
+    return config
+
+
+def run(args: argparse.Namespace) -> int:
+    import os
+
+    from siamevent.training.trainer import train
+
+    config = build_config(args)
+    summary = train(config, args.out, resume=args.resume, progress=False if args.no_progress else None)
+    if int(os.environ.get("RANK", "0")) == 0:  # one summary line under torchrun
+        print(f"trained {summary['steps']} steps ({summary['steps_per_s']:.3f} steps/s this run, "
+              f"{summary['world_size']} process(es) on {summary['device']}); "
+              f"final loss {summary['final_loss']:.4f}; model: {summary['model']}")
+    return 0

@@ -1,0 +1,72 @@
+"""SiamEventNet: representation -> shared AlexNet-BN -> cross-correlation head.
+
+With ``representation="frames"`` there is no event embedding and the backbone
+takes 3-channel images: the SiamFC-on-frames baseline, trained by the same pipeline.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from siamevent.models.backbone import AlexNetBN
+from siamevent.models.head import XCorrHead
+from siamevent.training.config import ModelConfig
+
+FRAME_CHANNELS = 3
+
+
+class SiamEventNet(nn.Module):
+    """``forward(z, x)``: template crops ``(B|1, C, 127, 127)`` and search crops ``(B, C, 255, 255)``
+    give responses ``(B, 1, 17, 17)`` (sizes from ``config``)."""
+
+    def __init__(self, config: ModelConfig | None = None):
+        super().__init__()
+        self.config = config or ModelConfig()
+        if self.config.representation == "frames":
+            self.representation = None
+            in_channels = FRAME_CHANNELS
+        else:
+            from siamevent.representations import make_representation
+
+            self.representation = make_representation(self.config.representation, bins=self.config.bins)
+            in_channels = int(self.representation.num_channels)
+        self.in_channels = in_channels
+        self.backbone = AlexNetBN(in_channels, width_mult=self.config.width_mult)
+        self.head = XCorrHead(self.config.head_scale, learnable=self.config.head_learnable)
+
+    @property
+    def uses_events(self) -> bool:
+        return self.representation is not None
+
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """Backbone features of crops ``(B, C, S, S)``."""
+        if x.ndim != 4 or x.shape[1] != self.in_channels:
+            raise ValueError(
+                f"expected crops of shape (B, {self.in_channels}, S, S), got {tuple(x.shape)}"
+            )
+        return self.backbone(x)
+
+    def correlate(self, zf: torch.Tensor, xf: torch.Tensor) -> torch.Tensor:
+        """Response ``(B, 1, R, R)`` of template features against search features."""
+        return self.head(zf, xf)
+
+    def forward(self, z: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        return self.correlate(self.features(z), self.features(x))
+
+    def embed(self, events: Sequence[torch.Tensor], height: int, width: int,
+              windows: torch.Tensor | None = None) -> torch.Tensor:
+        """Differentiable event embedding ``(N, C, height, width)`` (see ``siamevent.representations``)."""
+        if self.representation is None:
+            raise ValueError("this SiamEventNet takes frames (representation='frames'); it has no event embedding")
+        return self.representation(list(events), height, width, windows)
+
+    def embed_crops(self, regions, out_size: int, windows) -> torch.Tensor:
+        """Differentiable crops ``(N, C, out_size, out_size)`` of ``siamevent.crops.RegionEvents``."""
+        if self.representation is None:
+            raise ValueError("this SiamEventNet takes frames (representation='frames'); it has no event embedding")
+        from siamevent.crops import embed_regions_torch
+
+        return embed_regions_torch(self.representation, regions, out_size, windows)

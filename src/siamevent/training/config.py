@@ -1,0 +1,247 @@
+"""Experiment configs: the model, the training pairs and the optimiser, plus the presets.
+
+An :class:`ExperimentConfig` holds one :class:`ModelConfig` and one
+:class:`TrainConfig`. It is saved as ``config.json`` beside every checkpoint
+and inside it, so a checkpoint always says which network it holds.
+
+Presets (see ``docs/training.md`` for how they depart from the paper):
+
+* ``paper``: AlexNet-BN on 18-channel EST crops of 127 / 255 px, 50 epochs,
+  SGD (momentum 0.9, weight decay 5e-4), learning rate decayed exponentially
+  from 1e-2 to 1e-5 (siamfc-pytorch; the paper only says "dynamic").
+* ``fast``: the same pipeline with quarter-width channels (conv5: 64) and
+  111 / 223 px crops (15x15 response): one 223 search crop costs 0.70 GMAC
+  against the paper's 5.36, which leaves room for >= 30 fps tracking on two
+  CPU cores (timings in ``docs/training.md``), and trains ~6x faster.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+from typing import Literal
+
+from siamevent.config import StrictConfig
+from siamevent.errors import ConfigError
+
+Representation = Literal["est", "count1", "count2", "voxel2", "frames"]
+
+#: AlexNet's total stride: one response cell is 8 crop pixels.
+TOTAL_STRIDE = 8
+
+
+def feature_size(crop_size: int) -> int:
+    """Side of the conv5 feature map of a ``crop_size`` input (valid convolutions, no padding)."""
+    size = (crop_size - 11) // 2 + 1  # conv1 11/2
+    size = (size - 3) // 2 + 1  # pool 3/2
+    size = size - 4  # conv2 5x5
+    size = (size - 3) // 2 + 1  # pool 3/2
+    return size - 6  # conv3, conv4, conv5: 3x3 each
+
+
+def _check_crop_sizes(exemplar: int, instance: int) -> None:
+    for name, size in (("exemplar_size", exemplar), ("instance_size", instance)):
+        if size % TOTAL_STRIDE != 7 or feature_size(size) < 1:
+            raise ConfigError(
+                f"ModelConfig.{name}={size}: crop sizes must be 8k+7 with k >= 10 "
+                "(e.g. 87, 111, 127, 223, 255) so that every layer divides evenly"
+            )
+    if instance <= exemplar:
+        raise ConfigError(
+            f"ModelConfig.instance_size={instance} must exceed exemplar_size={exemplar}"
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig(StrictConfig):
+    """The network: representation, crop sizes, backbone width and head."""
+
+    representation: Representation = "est"
+    #: time bins B of the representation (EST gives 2B channels)
+    bins: int = 9
+    exemplar_size: int = 127
+    instance_size: int = 255
+    #: multiplies every backbone channel count (1.0 = SiamFC's AlexNet)
+    width_mult: float = 1.0
+    #: initial value of the response scale (SiamFC's 0.001)
+    head_scale: float = 0.001
+    #: learn the response scale and bias (SiamFC's original "adjust" layer) or keep them fixed
+    head_learnable: bool = True
+
+    def __post_init__(self) -> None:
+        _check_crop_sizes(self.exemplar_size, self.instance_size)
+        if self.bins < 1:
+            raise ConfigError(f"ModelConfig.bins={self.bins} must be at least 1")
+        if not 0.0 < self.width_mult <= 4.0:
+            raise ConfigError(f"ModelConfig.width_mult={self.width_mult} must lie in (0, 4]")
+        if self.head_scale <= 0:
+            raise ConfigError(f"ModelConfig.head_scale={self.head_scale} must be positive")
+
+    @property
+    def response_size(self) -> int:
+        """Side of the response map (17 for 127 / 255)."""
+        return feature_size(self.instance_size) - feature_size(self.exemplar_size) + 1
+
+    @property
+    def total_stride(self) -> int:
+        return TOTAL_STRIDE
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneSettings(StrictConfig):
+    """Procedural scenes for on-the-fly training pairs (passed to ``SceneConfig``)."""
+
+    width: int = 240
+    height: int = 180
+    duration_us: int = 400_000
+    #: half the generator's default: rendering dominates a CPU training step
+    render_fps: float = 500.0
+    gt_rate_hz: float = 50.0
+    #: consecutive pairs drawn from one generated scene (a batch of 8 then spans 2 scenes)
+    pairs_per_scene: int = 4
+
+    def __post_init__(self) -> None:
+        if self.pairs_per_scene < 1:
+            raise ConfigError(f"SceneSettings.pairs_per_scene={self.pairs_per_scene} must be at least 1")
+
+
+@dataclasses.dataclass(frozen=True)
+class PairConfig(StrictConfig):
+    """How one (template, search) training pair is drawn from a sequence."""
+
+    #: template events are those in [t2 - template_window_us, t2]
+    template_window_us: int = 20_000
+    #: search events are those in [t4 - search_window_us, t4]
+    search_window_us: int = 20_000
+    #: the largest gap t4 - t2 between template and search
+    max_gap_us: int = 100_000
+    #: how far the search window may start before the template window ends (t3 >= t2 - this)
+    max_overlap_us: int = 0
+    #: random shift of each crop centre, in output pixels (siamfc-pytorch: RandomCrop of 8 px)
+    max_shift_px: float = 4.0
+    #: random stretch of each region side: factor in [1 - s, 1 + s] (siamfc-pytorch: 0.05)
+    max_stretch: float = 0.05
+    #: build the template from target edge initialisation of the frame at the template time
+    edge_init: bool = True
+    #: skip pairs whose template or search region holds fewer events than this
+    min_events: int = 10
+
+    def __post_init__(self) -> None:
+        for name in ("template_window_us", "search_window_us", "max_gap_us"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"PairConfig.{name}={getattr(self, name)} must be positive")
+        if self.max_overlap_us < 0:
+            raise ConfigError(f"PairConfig.max_overlap_us={self.max_overlap_us} must be >= 0")
+        if not 0 <= self.max_stretch < 1:
+            raise ConfigError(f"PairConfig.max_stretch={self.max_stretch} must lie in [0, 1)")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig(StrictConfig):
+    """Optimiser, schedule, data source and bookkeeping."""
+
+    epochs: int = 50
+    #: pairs per epoch (all processes together)
+    epoch_size: int = 2000
+    #: pairs per optimiser step per process
+    batch_size: int = 8
+    lr_initial: float = 1e-2
+    lr_final: float = 1e-5
+    momentum: float = 0.9
+    weight_decay: float = 5e-4
+    #: label radius R in response cells (paper: 3)
+    label_radius: float = 3.0
+    seed: int = 0
+    num_workers: int = 0
+    #: "generator" renders procedural scenes on the fly; "dataset" reads sequence dirs (--data)
+    source: Literal["generator", "dataset"] = "generator"
+    data_dir: str | None = None
+    scene: SceneSettings = dataclasses.field(default_factory=SceneSettings)
+    pairs: PairConfig = dataclasses.field(default_factory=PairConfig)
+    checkpoint_every_steps: int = 200
+    #: torch threads per process on the CPU (0 leaves torch's default)
+    num_threads: int = 0
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "epoch_size", "batch_size", "checkpoint_every_steps"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"TrainConfig.{name}={getattr(self, name)} must be at least 1")
+        if not 0 < self.lr_final <= self.lr_initial:
+            raise ConfigError(
+                f"TrainConfig: need 0 < lr_final ({self.lr_final}) <= lr_initial ({self.lr_initial})"
+            )
+        if self.source == "dataset" and not self.data_dir:
+            raise ConfigError("TrainConfig.source='dataset' needs data_dir (CLI: --data DIR)")
+
+    def learning_rate(self, epoch: int) -> float:
+        """siamfc-pytorch's exponential decay: lr_initial at epoch 0, lr_final at the last epoch."""
+        if self.epochs == 1:
+            return self.lr_initial
+        gamma = (self.lr_final / self.lr_initial) ** (1.0 / (self.epochs - 1))
+        return self.lr_initial * gamma ** epoch
+
+
+@dataclasses.dataclass(frozen=True)
+class ExperimentConfig(StrictConfig):
+    """Everything one training run needs; saved beside (and inside) every checkpoint."""
+
+    name: str = "paper"
+    model: ModelConfig = dataclasses.field(default_factory=ModelConfig)
+    train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
+
+    def with_overrides(self, assignments: list[str]) -> "ExperimentConfig":
+        """Apply ``key.sub=value`` strings (values parsed as YAML: numbers, true/false, null)."""
+        import yaml
+
+        data = self.to_dict()
+        for item in assignments:
+            key, sep, raw = item.partition("=")
+            if not sep or not key:
+                raise ConfigError(f"--set {item!r}: expected key=value, e.g. train.batch_size=4")
+            node = data
+            parts = key.split(".")
+            for part in parts[:-1]:
+                if not isinstance(node.get(part), dict):
+                    raise ConfigError(f"--set {item!r}: {part!r} is not a config section")
+                node = node[part]
+            if parts[-1] not in node:
+                raise ConfigError(
+                    f"--set {item!r}: unknown key {parts[-1]!r}; valid keys are {sorted(node)}"
+                )
+            node[parts[-1]] = yaml.safe_load(raw)
+        return ExperimentConfig.from_dict(data)
+
+
+def _paper() -> ExperimentConfig:
+    return ExperimentConfig(name="paper")
+
+
+def _fast() -> ExperimentConfig:
+    return ExperimentConfig(
+        name="fast",
+        model=ModelConfig(exemplar_size=111, instance_size=223, width_mult=0.25),
+        train=TrainConfig(epochs=20, epoch_size=1000, batch_size=8, lr_initial=1e-2, lr_final=1e-4),
+    )
+
+
+PRESETS = {"paper": _paper, "fast": _fast}
+
+
+def preset(name: str) -> ExperimentConfig:
+    """The named preset (``paper`` or ``fast``)."""
+    try:
+        return PRESETS[name]()
+    except KeyError:
+        raise ConfigError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)} or a .json/.yaml path") from None
+
+
+def load_experiment_config(spec: str | os.PathLike) -> ExperimentConfig:
+    """A preset name or the path of a saved JSON/YAML config."""
+    if isinstance(spec, str) and spec in PRESETS:
+        return preset(spec)
+    path = Path(spec)
+    if path.suffix.lower() not in (".json", ".yaml", ".yml"):
+        raise ConfigError(f"--config {spec}: not a preset ({sorted(PRESETS)}) nor a .json/.yaml file")
+    return ExperimentConfig.load(path)

@@ -1,0 +1,48 @@
+"""The logistic loss on the response map, balanced between positives and negatives.
+
+Labels (paper Eq. 4): 1 for cells within ``radius`` (Euclidean, in response
+cells; the paper's R = 3) of the map centre, 0 elsewhere. siamfc-pytorch uses
+an L1 radius of 2 cells; we follow the paper.
+
+Loss (paper Eq. 5): the logistic loss log(1 + exp(-P L)) with L in {-1, +1},
+which is exactly ``binary_cross_entropy_with_logits`` with labels in {0, 1}.
+
+Balancing (siamfc-pytorch's ``BalancedLoss``): a 17x17 map with R = 3 has 29
+positives and 260 negatives, so a plain mean is dominated by negatives. Each
+positive cell gets weight 1/(2 * #positives) and each negative 1/(2 * #negatives),
+counted over the whole batch: positives and negatives contribute half the loss
+each, and the result is a weighted mean (a constant 0 predictor scores log 2).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+_label_cache: dict[tuple[int, float], torch.Tensor] = {}
+
+
+def response_labels(size: int, radius: float) -> torch.Tensor:
+    """``(size, size)`` float32 map: 1 within ``radius`` cells of the centre, else 0."""
+    key = (int(size), float(radius))
+    if key not in _label_cache:
+        coords = torch.arange(size, dtype=torch.float32) - (size - 1) / 2.0
+        dist = torch.sqrt(coords[:, None] ** 2 + coords[None, :] ** 2)
+        _label_cache[key] = (dist <= radius).to(torch.float32)
+    return _label_cache[key]
+
+
+def balanced_weights(labels: torch.Tensor) -> torch.Tensor:
+    """Weights summing to 1: half over the positives, half over the negatives."""
+    positive = labels > 0.5
+    num_pos = positive.sum().clamp(min=1).to(labels.dtype)
+    num_neg = (~positive).sum().clamp(min=1).to(labels.dtype)
+    weights = torch.where(positive, 0.5 / num_pos, 0.5 / num_neg)
+    return weights / weights.sum()
+
+
+def balanced_logistic_loss(responses: torch.Tensor, radius: float = 3.0) -> torch.Tensor:
+    """Loss of responses ``(B, 1, R, R)`` whose target sits at the centre of every map."""
+    labels = response_labels(responses.shape[-1], radius).to(responses.device, responses.dtype)
+    labels = labels.expand_as(responses)
+    return F.binary_cross_entropy_with_logits(responses, labels, balanced_weights(labels), reduction="sum")

@@ -1,0 +1,290 @@
+"""Training pairs: a template from events in [t1, t2] and a search from events in [t3, t4].
+
+Both come from one sequence (a procedural scene rendered on the fly, or a
+sequence directory on disk). The template is centred on the target box at t2,
+the search on the box at t4 (0 < t4 - t2 <= ``max_gap_us``, and
+t3 >= t2 - ``max_overlap_us``). Each crop centre is shifted by up to
+``max_shift_px`` crop pixels and each region side stretched by up to
+``max_stretch``, as siamfc-pytorch's RandomStretch + RandomCrop do; the label stays
+at the response centre, so the shift is noise of at most half a response cell.
+
+Determinism: pair ``i`` of epoch ``e`` depends only on ``(seed, e, i)`` (and the
+scene it falls in on ``(seed, e, i // pairs_per_scene)``), never on worker,
+process or call order: resumed and distributed runs see exactly the same pairs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+from siamevent.crops import RegionEvents, crop_image, crop_region_events, region_grid
+from siamevent.errors import SequenceError
+from siamevent.events import EventStream
+from siamevent.geometry import search_region_size, target_region_size
+from siamevent.training.config import ExperimentConfig
+
+#: tries to find a pair with at least ``min_events`` events in both crops before taking the last
+MAX_ATTEMPTS = 20
+#: procedural scenes kept in memory per process (consecutive pair indices share a scene)
+SCENE_CACHE_SIZE = 2
+
+
+@dataclass(frozen=True)
+class TrainingPair:
+    """One sample: events (``RegionEvents``) or image crops (``(3, S, S)`` float32, frames mode)."""
+
+    template: RegionEvents | np.ndarray
+    search: RegionEvents | np.ndarray
+    template_window: tuple[int, int]
+    search_window: tuple[int, int]
+    sequence: str
+
+
+@dataclass
+class Track:
+    """What pairs need from a sequence: events, GT rows and (optionally) a frame per GT row."""
+
+    name: str
+    events: EventStream
+    boxes: np.ndarray
+    timestamps_us: np.ndarray
+    frames: object | None  # indexable by GT row -> BGR uint8 image, or None
+
+    def frame(self, row: int) -> np.ndarray | None:
+        return None if self.frames is None else self.frames[row]
+
+
+class _FrameFiles:
+    """Lazily read frames of a sequence directory, one per GT row."""
+
+    def __init__(self, paths):
+        self.paths = list(paths)
+
+    def __getitem__(self, row: int) -> np.ndarray:
+        import cv2
+
+        image = cv2.imread(str(self.paths[row]), cv2.IMREAD_COLOR)
+        if image is None:
+            raise SequenceError(f"{self.paths[row]}: unreadable image")
+        return image
+
+
+def derive_seed(*words: int) -> int:
+    """A 63-bit seed from integers, stable across processes and platforms."""
+    return int(np.random.SeedSequence([int(w) for w in words]).generate_state(2, np.uint64)[0] >> np.uint64(1))
+
+
+class GeneratorSource:
+    """Procedural scenes: scene ``k`` of epoch ``e`` is ``generate_scene(config, derive_seed(seed, e, k))``."""
+
+    def __init__(self, config: ExperimentConfig):
+        from siamevent.data.generator import SceneConfig
+
+        settings = config.train.scene
+        needs_frames = config.train.pairs.edge_init or config.model.representation == "frames"
+        self.scene_config = SceneConfig(
+            width=settings.width, height=settings.height, duration_us=settings.duration_us,
+            render_fps=settings.render_fps, gt_rate_hz=settings.gt_rate_hz,
+            keep_frames=needs_frames, blur_ns=(),
+        )
+        self.pairs_per_scene = settings.pairs_per_scene
+        self.seed = config.train.seed
+        self._cache: OrderedDict[int, Track] = OrderedDict()
+
+    def track_for(self, epoch: int, index: int, rng: np.random.Generator) -> Track:
+        key = derive_seed(self.seed, 1, epoch, index // self.pairs_per_scene)
+        if key not in self._cache:
+            from siamevent.data.generator import generate_scene
+
+            scene = generate_scene(self.scene_config, key)
+            self._cache[key] = Track(f"scene-{key}", scene.events, scene.boxes, scene.timestamps_us, scene.frames)
+            while len(self._cache) > SCENE_CACHE_SIZE:
+                self._cache.popitem(last=False)
+        return self._cache[key]
+
+
+class DatasetSource:
+    """Sequence directories on disk (``Dataset(dir)``); pair ``i`` draws its sequence at random."""
+
+    def __init__(self, config: ExperimentConfig, data_dir):
+        from siamevent.data.sequence import Dataset
+
+        self.dataset = Dataset(data_dir)
+        self.needs_frames = config.train.pairs.edge_init or config.model.representation == "frames"
+        self.strict_frames = config.model.representation == "frames"
+        self._cache: OrderedDict[int, Track] = OrderedDict()
+        self._cache_size = 8
+
+    def track_for(self, epoch: int, index: int, rng: np.random.Generator) -> Track:
+        key = int(rng.integers(len(self.dataset)))
+        if key not in self._cache:
+            sequence = self.dataset[key]
+            frames = None
+            if self.needs_frames and (sequence.has_frames or self.strict_frames):
+                frames = _FrameFiles(sequence.frame_paths())
+            events = None if self.strict_frames else sequence.events()
+            self._cache[key] = Track(sequence.path.name, events, sequence.groundtruth,
+                                     sequence.timestamps_us, frames)
+            while len(self._cache) > self._cache_size:
+                self._cache.popitem(last=False)
+        return self._cache[key]
+
+
+def make_source(config: ExperimentConfig):
+    if config.train.source == "dataset":
+        return DatasetSource(config, config.train.data_dir)
+    return GeneratorSource(config)
+
+
+class PairSampler:
+    """``pair(epoch, index) -> TrainingPair``, a pure function of ``(config.train.seed, epoch, index)``."""
+
+    def __init__(self, config: ExperimentConfig, source=None):
+        self.config = config
+        self.pairs = config.train.pairs
+        self.model = config.model
+        self.source = source if source is not None else make_source(config)
+
+    def pair(self, epoch: int, index: int) -> TrainingPair:
+        rng = np.random.default_rng(derive_seed(self.config.train.seed, 0, epoch, index))
+        track = self.source.track_for(epoch, index, rng)
+        rows = np.flatnonzero(np.all(np.isfinite(track.boxes), axis=1) & np.all(track.boxes[:, 2:] > 0, axis=1))
+        if len(rows) < 2:
+            raise SequenceError(f"{track.name}: fewer than two GT rows with a valid box; cannot draw pairs")
+        last = None
+        for _ in range(MAX_ATTEMPTS):
+            rows_pair = self._rows(track, rows, rng)
+            if rows_pair is None:
+                continue
+            last = self._build(track, *rows_pair, rng)
+            if self._enough_events(last):
+                return last
+        if last is None:
+            raise SequenceError(
+                f"{track.name}: no two valid GT rows are within max_gap_us={self.pairs.max_gap_us} us "
+                f"with search_window_us={self.pairs.search_window_us} and "
+                f"max_overlap_us={self.pairs.max_overlap_us}; raise max_gap_us or max_overlap_us"
+            )
+        return last
+
+    # ------------------------------------------------------------ internals
+    def _rows(self, track: Track, rows: np.ndarray, rng: np.random.Generator) -> tuple[int, int] | None:
+        ts = track.timestamps_us
+        template_row = int(rows[rng.integers(len(rows))])
+        t2 = int(ts[template_row])
+        gap = ts[rows] - t2
+        search_start = ts[rows] - self.pairs.search_window_us
+        allowed = rows[(gap > 0) & (gap <= self.pairs.max_gap_us)
+                       & (search_start >= t2 - self.pairs.max_overlap_us)]
+        if not len(allowed):
+            return None
+        return template_row, int(allowed[rng.integers(len(allowed))])
+
+    def _augmented_region(self, box, out_size: int, search: bool, rng: np.random.Generator):
+        x, y, w, h = (float(v) for v in box)
+        if search:
+            rw, rh = search_region_size(w, h, self.model.exemplar_size, self.model.instance_size)
+        else:
+            rw, rh = target_region_size(w, h)
+        stretch = self.pairs.max_stretch
+        rw *= 1.0 + rng.uniform(-stretch, stretch)
+        rh *= 1.0 + rng.uniform(-stretch, stretch)
+        shift = rng.uniform(-self.pairs.max_shift_px, self.pairs.max_shift_px, size=2)
+        cx = x + w / 2.0 + shift[0] * rw / out_size
+        cy = y + h / 2.0 + shift[1] * rh / out_size
+        return cx, cy, rw, rh
+
+    def _build(self, track: Track, template_row: int, search_row: int, rng) -> TrainingPair:
+        exemplar, instance = self.model.exemplar_size, self.model.instance_size
+        z_region = self._augmented_region(track.boxes[template_row], exemplar, False, rng)
+        x_region = self._augmented_region(track.boxes[search_row], instance, True, rng)
+        t2, t4 = int(track.timestamps_us[template_row]), int(track.timestamps_us[search_row])
+        z_window = (t2 - self.pairs.template_window_us, t2)
+        x_window = (t4 - self.pairs.search_window_us, t4)
+        if self.model.representation == "frames":
+            template = _image_crop(track.frame(template_row), z_region, exemplar)
+            search = _image_crop(track.frame(search_row), x_region, instance)
+        else:
+            frame = track.frame(template_row) if self.pairs.edge_init else None
+            if frame is not None:
+                template = _edge_init_region(frame, track.boxes[template_row], t2,
+                                             self.pairs.template_window_us, z_region, exemplar)
+            else:
+                template = crop_region_events(track.events, *z_region, exemplar, t0=z_window[0], t1=t2)
+            search = crop_region_events(track.events, *x_region, instance, t0=x_window[0], t1=t4)
+        return TrainingPair(template, search, z_window, x_window, track.name)
+
+    def _enough_events(self, pair: TrainingPair) -> bool:
+        if self.model.representation == "frames":
+            return True
+        return min(len(pair.template), len(pair.search)) >= self.pairs.min_events
+
+
+def _image_crop(frame: np.ndarray | None, region, out_size: int) -> np.ndarray:
+    if frame is None:
+        raise SequenceError("representation='frames' needs frames: a generated scene or a sequence with frames/")
+    crop = crop_image(frame, *region, out_size)
+    return np.ascontiguousarray(np.moveaxis(crop, -1, 0), dtype=np.float32)
+
+
+def _edge_init_region(frame: np.ndarray, box, t_us: int, duration_us: int, region, out_size: int) -> RegionEvents:
+    """Target edge initialisation (paper Sec. 3.4) simulated on the region's part of the frame only.
+
+    The virtual camera moves by 0.01 (w + h) per step, so a margin a little larger
+    than that keeps the sub-image's own borders from firing inside the region.
+    """
+    from siamevent.simulator import target_edge_events
+
+    height, width = frame.shape[:2]
+    ox, oy, gw, gh = region_grid(*region, out_size, width, height)
+    margin = 4 + math.ceil(0.02 * (float(box[2]) + float(box[3])))
+    x0, y0 = max(ox - margin, 0), max(oy - margin, 0)
+    x1, y1 = min(ox + gw + margin, width), min(oy + gh + margin, height)
+    local = target_edge_events(frame[y0:y1, x0:x1], box, t_us, duration_us=duration_us)
+    events = local.events.copy()
+    events["x"] += x0
+    events["y"] += y0
+    stream = EventStream(events, width, height)
+    return crop_region_events(stream, *region, out_size)
+
+
+def collate_pairs(pairs: list[TrainingPair]) -> dict:
+    """A batch: lists of regions (events) or stacked ``(B, 3, S, S)`` tensors (frames)."""
+    import torch
+
+    batch = {
+        "template_windows": [p.template_window for p in pairs],
+        "search_windows": [p.search_window for p in pairs],
+        "sequences": [p.sequence for p in pairs],
+    }
+    if isinstance(pairs[0].template, np.ndarray):
+        batch["template"] = torch.from_numpy(np.stack([p.template for p in pairs]))
+        batch["search"] = torch.from_numpy(np.stack([p.search for p in pairs]))
+    else:
+        batch["template"] = [p.template for p in pairs]
+        batch["search"] = [p.search for p in pairs]
+    return batch
+
+
+class PairDataset:
+    """A map-style dataset for ``torch.utils.data.DataLoader``: item ``i`` of the current epoch."""
+
+    def __init__(self, config: ExperimentConfig, source=None):
+        self.sampler = PairSampler(config, source)
+        self.epoch = 0
+        self.size = config.train.epoch_size
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return self.size
+
+    def __getitem__(self, item):
+        # The DataLoader's batch sampler passes (epoch, index) so workers never depend on set_epoch timing.
+        epoch, index = item if isinstance(item, tuple) else (self.epoch, item)
+        return self.sampler.pair(epoch, index)

@@ -1,0 +1,258 @@
+"""The training loop: SGD on balanced logistic loss over (template, search) pairs.
+
+Run directory layout::
+
+    config.json        the ExperimentConfig (beside every checkpoint)
+    last.pt            resume checkpoint (model, optimizer, step, RNG), rewritten atomically
+    model.pt           final weights + config, for ``load_model`` / the tracker
+    train_log.jsonl    one line per step: epoch, step, loss, lr, time
+
+Resume is exact: pairs depend only on ``(seed, epoch, index)``, the learning
+rate only on the epoch, and the checkpoint holds the model, the momentum
+buffers and the torch RNG, so a run killed after any checkpoint and resumed
+logs the same losses and ends with the same weights as one that never stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from siamevent.errors import CheckpointError, ConfigError
+from siamevent.io_utils import atomic_write_text
+from siamevent.training.checkpoint import load_weights, read_checkpoint, save_checkpoint
+from siamevent.training.config import ExperimentConfig
+from siamevent.training.distributed import (
+    DistributedContext,
+    barrier,
+    init_distributed,
+    mean_across_processes,
+    shutdown,
+)
+from siamevent.training.losses import balanced_logistic_loss
+from siamevent.training.pairs import PairDataset, collate_pairs, derive_seed
+
+LOG_FILE = "train_log.jsonl"
+RESUME_FILE = "last.pt"
+FINAL_FILE = "model.pt"
+#: train-config fields a resumed run may change without breaking exactness
+RESUMABLE_CHANGES = ("epochs", "checkpoint_every_steps", "num_workers", "num_threads", "device")
+
+
+class PairForward(nn.Module):
+    """Embedding + Siamese forward in one module, so DDP sees every parameter used."""
+
+    def __init__(self, net):
+        super().__init__()
+        self.net = net
+
+    def forward(self, batch: dict) -> torch.Tensor:
+        net = self.net
+        config = net.config
+        if net.uses_events:
+            z = net.embed_crops(batch["template"], config.exemplar_size, batch["template_windows"])
+            x = net.embed_crops(batch["search"], config.instance_size, batch["search_windows"])
+        else:
+            device = next(net.parameters()).device
+            z, x = batch["template"].to(device), batch["search"].to(device)
+        return net(z, x)
+
+
+class EpochBatches(torch.utils.data.Sampler):
+    """Batches ``[(epoch, index), ...]`` of one process: step ``s`` of rank ``r`` takes indices
+    ``(s * world + r) * batch_size + [0, batch_size)``, starting at ``start_step``."""
+
+    def __init__(self, epoch: int, steps: int, batch_size: int, context: DistributedContext, start_step: int = 0):
+        self.epoch, self.steps, self.batch_size = epoch, steps, batch_size
+        self.rank, self.world = context.rank, context.world_size
+        self.start_step = start_step
+
+    def __iter__(self):
+        for step in range(self.start_step, self.steps):
+            base = (step * self.world + self.rank) * self.batch_size
+            yield [(self.epoch, base + j) for j in range(self.batch_size)]
+
+    def __len__(self) -> int:
+        return self.steps - self.start_step
+
+
+def steps_per_epoch(config: ExperimentConfig, world_size: int) -> int:
+    steps = config.train.epoch_size // (config.train.batch_size * world_size)
+    if steps < 1:
+        raise ConfigError(
+            f"TrainConfig.epoch_size={config.train.epoch_size} is smaller than one step "
+            f"(batch_size {config.train.batch_size} x {world_size} processes); raise epoch_size"
+        )
+    return steps
+
+
+def _check_resumable(stored: ExperimentConfig, current: ExperimentConfig, path: Path) -> None:
+    differences = []
+    if stored.model != current.model:
+        a, b = stored.model.to_dict(), current.model.to_dict()
+        differences += [f"model.{k}: {a[k]!r} -> {b[k]!r}" for k in a if a[k] != b[k]]
+    a, b = stored.train.to_dict(), current.train.to_dict()
+    differences += [f"train.{k}: {a[k]!r} -> {b[k]!r}" for k in a
+                    if a[k] != b[k] and k not in RESUMABLE_CHANGES]
+    if differences:
+        raise CheckpointError(
+            f"{path}: cannot resume with a different config ({'; '.join(differences)}); "
+            f"only {list(RESUMABLE_CHANGES)} may change, or start a new --out directory"
+        )
+
+
+def _truncate_log(path: Path, last_step: int) -> None:
+    """Drop log lines written after the checkpoint a resumed run restarts from."""
+    if not path.is_file():
+        return
+    kept = [line for line in path.read_text().splitlines()
+            if line.strip() and json.loads(line)["step"] <= last_step]
+    atomic_write_text(path, "".join(line + "\n" for line in kept))
+
+
+def _trainer_state(epoch: int, step_in_epoch: int, global_step: int, elapsed: float) -> dict:
+    state = {
+        "epoch": epoch,
+        "step_in_epoch": step_in_epoch,
+        "global_step": global_step,
+        "elapsed_s": elapsed,
+        "torch_rng": torch.get_rng_state(),
+    }
+    if torch.cuda.is_available():
+        state["cuda_rng"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool = False,
+          on_step: Callable[[dict], None] | None = None, progress: bool | None = None) -> dict:
+    """Train ``config`` into ``out_dir``; return a summary (steps, final loss, paths, steps/s).
+
+    ``on_step(record)`` is called on every process after each step with that
+    step's log record. ``progress`` None shows the tqdm bar only on a TTY.
+    """
+    from tqdm import tqdm
+
+    from siamevent.models import SiamEventNet
+
+    out_dir = Path(out_dir)
+    train_cfg = config.train
+    if train_cfg.num_threads:
+        torch.set_num_threads(train_cfg.num_threads)
+    context = init_distributed(train_cfg.device)
+    try:
+        torch.manual_seed(derive_seed(train_cfg.seed, 2))
+        net = SiamEventNet(config.model).to(context.device)
+        optimizer = torch.optim.SGD(net.parameters(), lr=train_cfg.lr_initial, momentum=train_cfg.momentum,
+                                    weight_decay=train_cfg.weight_decay)
+        start_epoch, start_step, global_step, elapsed_before = 0, 0, 0, 0.0
+        resume_path = out_dir / RESUME_FILE
+        if resume:
+            payload = read_checkpoint(resume_path, map_location=context.device)
+            if "optimizer" not in payload or "trainer" not in payload:
+                raise CheckpointError(f"{resume_path}: holds weights only, no optimizer/trainer state to resume from")
+            _check_resumable(payload["config"], config, resume_path)
+            load_weights(net, payload["model"], str(resume_path))
+            optimizer.load_state_dict(payload["optimizer"])
+            state = payload["trainer"]
+            start_epoch, start_step = int(state["epoch"]), int(state["step_in_epoch"])
+            global_step, elapsed_before = int(state["global_step"]), float(state["elapsed_s"])
+            torch.set_rng_state(state["torch_rng"].cpu())
+            if "cuda_rng" in state and torch.cuda.is_available():
+                torch.cuda.set_rng_state_all([s.cpu() for s in state["cuda_rng"]])
+            if context.is_main:
+                _truncate_log(out_dir / LOG_FILE, global_step)
+        elif (out_dir / RESUME_FILE).exists():
+            raise ConfigError(
+                f"{out_dir}: already holds a training run ({RESUME_FILE}); pass --resume to continue it "
+                "or choose a new --out directory"
+            )
+        elif context.is_main:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            (out_dir / LOG_FILE).write_text("")
+        if context.is_main:
+            config.save(out_dir / "config.json")
+        barrier(context)
+
+        model: nn.Module = PairForward(net)
+        if context.enabled:
+            model = nn.parallel.DistributedDataParallel(
+                model, device_ids=[context.device.index] if context.device.type == "cuda" else None
+            )
+        model.train()
+        steps = steps_per_epoch(config, context.world_size)
+        dataset = PairDataset(config)
+        total_steps = steps * train_cfg.epochs
+        bar = tqdm(total=total_steps, initial=min(global_step, total_steps), unit="step",
+                   disable=(not context.is_main) or (None if progress is None else not progress))
+        run_start = time.perf_counter()
+        steps_this_run = 0
+        loss_value = math.nan
+        log = open(out_dir / LOG_FILE, "a") if context.is_main else None
+
+        def checkpoint(epoch: int, next_step: int) -> None:
+            if context.is_main:
+                elapsed = elapsed_before + time.perf_counter() - run_start
+                save_checkpoint(resume_path, net, config, optimizer=optimizer,
+                                trainer_state=_trainer_state(epoch, next_step, global_step, elapsed))
+            barrier(context)
+
+        try:
+            for epoch in range(start_epoch, train_cfg.epochs):
+                lr = train_cfg.learning_rate(epoch)
+                for group in optimizer.param_groups:
+                    group["lr"] = lr
+                first = start_step if epoch == start_epoch else 0
+                loader = torch.utils.data.DataLoader(
+                    dataset, batch_sampler=EpochBatches(epoch, steps, train_cfg.batch_size, context, first),
+                    collate_fn=collate_pairs, num_workers=train_cfg.num_workers,
+                )
+                for step_in_epoch, batch in enumerate(loader, start=first):
+                    responses = model(batch)
+                    loss = balanced_logistic_loss(responses, train_cfg.label_radius)
+                    optimizer.zero_grad(set_to_none=True)
+                    loss.backward()
+                    optimizer.step()
+                    global_step += 1
+                    steps_this_run += 1
+                    loss_value = mean_across_processes(float(loss.detach()), context)
+                    record = {
+                        "epoch": epoch, "step": global_step, "loss": loss_value, "lr": lr,
+                        "time": round(elapsed_before + time.perf_counter() - run_start, 3),
+                    }
+                    if log is not None:
+                        log.write(json.dumps(record) + "\n")
+                        log.flush()
+                    bar.update(1)
+                    bar.set_postfix(epoch=epoch, loss=f"{loss_value:.4f}")
+                    if on_step is not None:
+                        on_step(record)
+                    if global_step % train_cfg.checkpoint_every_steps == 0 and step_in_epoch + 1 < steps:
+                        checkpoint(epoch, step_in_epoch + 1)
+                checkpoint(epoch + 1, 0)
+        finally:
+            bar.close()
+            if log is not None:
+                log.close()
+        seconds = time.perf_counter() - run_start
+        if context.is_main:
+            save_checkpoint(out_dir / FINAL_FILE, net, config)
+        barrier(context)
+        return {
+            "out_dir": str(out_dir),
+            "steps": global_step,
+            "steps_this_run": steps_this_run,
+            "final_loss": loss_value,
+            "steps_per_s": steps_this_run / seconds if seconds > 0 else math.nan,
+            "model": str(out_dir / FINAL_FILE),
+            "world_size": context.world_size,
+            "device": str(context.device),
+        }
+    finally:
+        shutdown(context)
