@@ -1,0 +1,87 @@
+"""``siamevent simulate INPUT --out SEQ_DIR``: a video or OTB/VOT folder -> a sequence of simulated events."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "simulate",
+        help="simulate events from a video, an OTB/VOT folder or an image folder",
+        description=(
+            "Simulate an event camera watching INPUT (an OTB or VOT folder, an image folder "
+            "with optional timestamps.txt in seconds, or a video file) and write a sequence "
+            "directory: events.h5, groundtruth_rect.txt (0-based), timestamps.txt, meta.json, "
+            "frames/ and blur_8/, blur_16/."
+        ),
+    )
+    parser.add_argument("input", metavar="INPUT", help="OTB/VOT folder, image folder or video file")
+    parser.add_argument("--out", required=True, metavar="SEQ_DIR", help="sequence directory to write")
+    parser.add_argument(
+        "--threshold", type=float, default=0.15, metavar="C",
+        help="contrast threshold in log intensity, ON and OFF (default 0.15, as in the paper)",
+    )
+    parser.add_argument(
+        "--threshold-sigma", type=float, default=0.0, metavar="S",
+        help="std of the per-pixel threshold mismatch (default 0)",
+    )
+    parser.add_argument(
+        "--refractory-us", type=int, default=0, metavar="US", help="pixel dead time after an event (default 0)"
+    )
+    parser.add_argument(
+        "--noise-rate", type=float, default=0.0, metavar="HZ",
+        help="shot-noise events per pixel per second (default 0)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="random seed for mismatch and noise (default 0)")
+    upsampling = parser.add_mutually_exclusive_group()
+    upsampling.add_argument(
+        "--upsample-fps", type=float, default=None, metavar="F",
+        help="interpolate frames to F fps before simulating (default: 240 when the input is below 100 fps)",
+    )
+    upsampling.add_argument(
+        "--no-upsample", action="store_true", help="simulate from the original frames only"
+    )
+    parser.add_argument(
+        "--fps", type=float, default=None, metavar="F",
+        help="input frame rate; overrides meta.json and the video container "
+        "(ignored when the folder has timestamps.txt; default 30)",
+    )
+    parser.add_argument("--no-blur", action="store_true", help="do not write the blur_8/ and blur_16/ frames")
+    parser.add_argument("--overwrite", action="store_true", help="replace SEQ_DIR if it exists")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+
+    from siamevent.data.inputs import load_video_input
+    from siamevent.data.simulate_sequence import simulate_to_sequence
+    from siamevent.simulator import SimulatorConfig
+
+    config = SimulatorConfig(
+        threshold_pos=args.threshold,
+        threshold_neg=args.threshold,
+        threshold_sigma=args.threshold_sigma,
+        refractory_us=args.refractory_us,
+        shot_noise_rate_hz=args.noise_rate,
+        seed=args.seed,
+    )
+    start = time.perf_counter()
+    video_input = load_video_input(args.input, fps=args.fps)
+    sequence = simulate_to_sequence(
+        video_input,
+        args.out,
+        config=config,
+        upsample_fps=0 if args.no_upsample else args.upsample_fps,
+        blur_ns=() if args.no_blur else (8, 16),
+        overwrite=args.overwrite,
+    )
+    seconds = time.perf_counter() - start
+    meta = sequence.meta
+    upsampled = f"upsampled to {meta['upsample_fps']:g} fps" if meta["upsample_fps"] else "not upsampled"
+    print(
+        f"wrote {sequence.path}: {meta['num_frames']} frames ({sequence.width}x{sequence.height}, "
+        f"{meta['fps']:g} fps, {upsampled}), {meta['num_events']} events, {seconds:.1f} s"
+    )
+    return 0
