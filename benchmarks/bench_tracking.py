@@ -1,0 +1,136 @@
+"""Tracking speed on one fixed generated sequence, every variant in the same run.
+
+For each config (``fast``, ``paper``) and backend (``torch``, ``onnx``) it prints
+
+* ``pipeline``: events -> box per update (windowing, edge detector, embedding,
+  network, response post-processing), with and without the edge detector;
+* ``embedded``: the same updates from already-embedded search tensors
+  (network + post-processing only);
+* ``bare forward``: the network alone (search backbone + correlation) on the
+  very same tensors;
+* the ratio pipeline / bare forward (edge detector off, so both do the same updates).
+
+fps = timed updates / their wall time; ``med`` is the median update's wall time;
+``cpu`` is the process CPU time per update (all threads), which a machine shared
+with other jobs inflates far less than wall time. Weights are the shipped ones
+when present, otherwise random (speed does not depend on values).
+
+    python benchmarks/bench_tracking.py [--frames 50] [--configs fast paper] [--backends torch onnx] [--threads 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numba
+import numpy as np
+import torch
+
+from siamevent.data.generator import SceneConfig, generate_scene
+from siamevent.errors import CheckpointError
+from siamevent.models import SiamEventNet
+from siamevent.tracking.config import tracker_preset
+from siamevent.tracking.pretrained import load_pretrained
+from siamevent.tracking.siamevent_tracker import SiamEventTracker
+from siamevent.training.config import preset
+
+SCENE_SEED = 3
+WARMUP_UPDATES = 3
+
+
+def network(config: str):
+    try:
+        net, experiment = load_pretrained(config)
+        return net, experiment.model, "shipped"
+    except CheckpointError:
+        torch.manual_seed(0)
+        model_config = preset(config).model
+        return SiamEventNet(model_config).eval(), model_config, "random"
+
+
+class Recorder:
+    """Keeps each update's search tensors and state so they can be replayed without embedding."""
+
+    def __init__(self, tracker: SiamEventTracker):
+        self.calls = []
+        original = tracker.search_tensors
+
+        def recording(events, search_size, t0, t1):
+            tensors = original(events, search_size, t0, t1)
+            self.calls.append((tensors, tracker._center, tracker._size, search_size, tracker._sensor))
+            return tensors
+
+        tracker.search_tensors = recording
+
+
+def timed_updates(tracker: SiamEventTracker, stream, box, timestamps):
+    """Init, then every update (window slicing included); (wall, cpu) seconds of the timed ones."""
+    tracker.init(tracker.init_events(stream, int(timestamps[0])), box, int(timestamps[0]))
+    wall, cpu = [], []
+    for k, (t_prev, t_now) in enumerate(zip(timestamps[:-1], timestamps[1:])):
+        w0, c0 = time.perf_counter(), time.process_time()
+        tracker.update(tracker.window(stream, int(t_prev), int(t_now)), int(t_now))
+        if k >= WARMUP_UPDATES:
+            wall.append(time.perf_counter() - w0)
+            cpu.append(time.process_time() - c0)
+    return np.array(wall), np.array(cpu)
+
+
+def timed_calls(function, calls):
+    wall, cpu = [], []
+    for k, args in enumerate(calls):
+        w0, c0 = time.perf_counter(), time.process_time()
+        function(*args)
+        if k >= WARMUP_UPDATES:
+            wall.append(time.perf_counter() - w0)
+            cpu.append(time.process_time() - c0)
+    return np.array(wall), np.array(cpu)
+
+
+def row(label: str, timing, extra: str = "") -> str:
+    wall, cpu = timing
+    return (f"  {label:<30} {len(wall) / wall.sum():7.1f} fps  med {1000 * np.median(wall):7.2f} ms  "
+            f"cpu {1000 * cpu.mean():7.2f} ms/update {extra}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=50, help="GT rows to track (50 Hz; default 50)")
+    parser.add_argument("--configs", nargs="+", default=["fast", "paper"], choices=["fast", "paper"])
+    parser.add_argument("--backends", nargs="+", default=["torch", "onnx"], choices=["torch", "onnx"])
+    parser.add_argument("--threads", type=int, default=2, help="threads for torch, numba and onnxruntime (default 2)")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    numba.set_num_threads(args.threads)
+
+    scene = generate_scene(SceneConfig(duration_us=int(args.frames * 20_000), blur_ns=()), SCENE_SEED)
+    stream, box, timestamps = scene.events, scene.boxes[0], scene.timestamps_us[: args.frames + 1]
+    print(f"scene seed {SCENE_SEED}: {len(stream)} events, {stream.width}x{stream.height}, "
+          f"{len(timestamps) - 1} updates (first {WARMUP_UPDATES} not timed); {args.threads} thread(s)")
+    for config in args.configs:
+        net, model_config, origin = network(config)
+        for backend in args.backends:
+            print(f"{config} / {backend} ({origin} weights, {model_config.exemplar_size}/"
+                  f"{model_config.instance_size} px, width x{model_config.width_mult}, "
+                  f"{tracker_preset(config).num_scales} scale(s))")
+            options = {"backend": backend, "num_threads": args.threads}
+            with_edges = SiamEventTracker(net, model_config, tracker_preset(config, **options))
+            edge_timing = timed_updates(with_edges, stream, box, timestamps)
+            tracker = SiamEventTracker(net, model_config, tracker_preset(config, edge_detector=False, **options))
+            recorder = Recorder(tracker)
+            pipeline = timed_updates(tracker, stream, box, timestamps)
+            embedded = timed_calls(tracker.locator.locate, recorder.calls)
+            bare = timed_calls(tracker.locator.responses, [(c[0],) for c in recorder.calls])
+            print(row("pipeline, edge detector on", edge_timing,
+                      f"({with_edges.num_skipped} of {with_edges.num_updates} skipped)"))
+            print(row("pipeline, edge detector off", pipeline))
+            print(row("embedded input only", embedded))
+            print(row("bare forward", bare))
+            print(f"  ratio pipeline / bare forward: wall {pipeline[0].mean() / bare[0].mean():.3f} "
+                  f"(medians {np.median(pipeline[0]) / np.median(bare[0]):.3f}), "
+                  f"cpu {pipeline[1].mean() / bare[1].mean():.3f}")
+
+
+if __name__ == "__main__":
+    main()

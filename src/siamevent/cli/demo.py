@@ -1,0 +1,33 @@
+"""``siamevent demo``: generate a scene, track it with the shipped weights, write a video."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "demo",
+        help="track a generated scene with the shipped weights and write a video",
+        description=(
+            "Generate one procedural scene, track its target with the shipped weights and write "
+            "demo.mp4 (or demo.gif), boxes.txt and the scene's sequence directory into --out; "
+            "prints the success score."
+        ),
+    )
+    parser.add_argument("--out", default="siamevent-demo", metavar="DIR", help="output folder (default ./siamevent-demo)")
+    parser.add_argument("--config", default="fast", choices=("fast", "paper"), help="tracker preset (default fast)")
+    parser.add_argument("--weights", default=None, metavar="PATH", help="checkpoint (default: the shipped weights)")
+    parser.add_argument("--seed", type=int, default=7, help="scene seed (default 7)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from siamevent.tracking.siamevent_tracker import run_demo
+
+    summary = run_demo(args.out, config=args.config, weights=args.weights, seed=args.seed)
+    print(f"{summary['frames']} frames in {summary['seconds']:.3f} s ({summary['fps']} fps)")
+    print(f"success score {summary['success']:.3f}")
+    print(f"boxes: {summary['out']}")
+    print(f"video: {summary['video']}")
+    return 0

@@ -1,0 +1,110 @@
+"""Online-tracking hyper-parameters: :class:`TrackerConfig` and its named presets.
+
+The search constants are SiamFC's (Bertinetto et al. 2016, as in siamfc-pytorch),
+which SiamEvent inherits; the edge-detector ratio (0.05) and the cosine-window
+influence (0.176) are the values the SiamEvent paper states.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from siamevent.config import StrictConfig
+from siamevent.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class TrackerConfig(StrictConfig):
+    """How the tracker searches, scales, windows events and skips static scenes.
+
+    Window modes (which events update ``k`` at time ``t_k`` sees):
+
+    * ``since_last`` - the events in ``(t_{k-1}, t_k]`` (the paper's online process);
+    * ``duration`` - the events in ``(t_k - window_duration_us, t_k]``;
+    * ``count`` - the last ``window_event_count`` events of the stream at or before ``t_k``.
+
+    The template of a recording without frames is built from the events in
+    ``(t_0 - template_window_us, t_0]`` before the init time ``t_0``; with edge
+    initialisation the virtual-camera sweep spans that same window.
+    """
+
+    #: scales searched per update; SiamFC uses 3 (one below, one at, one above the current size)
+    num_scales: int = 3
+    scale_step: float = 1.0375
+    #: factor applied to the responses of the non-unit scales, so size changes need evidence
+    scale_penalty: float = 0.9745
+    #: how far the target size moves toward the winning scale (0 = never, 1 = at once)
+    scale_lr: float = 0.59
+    #: weight of the cosine (Hann) displacement prior mixed into the normalised response
+    window_influence: float = 0.176
+    #: bicubic upsampling factor of the response map (17 -> 272 in SiamFC)
+    response_upsample: int = 16
+    #: skip the update (keep the box, run no embedding or network) when the target
+    #: region holds too few events
+    edge_detector: bool = True
+    #: skip when the region holds <= edge_ratio x (region area in pixels) events
+    edge_ratio: float = 0.05
+    #: build the template from the simulated target edges of the first frame when a
+    #: sequence has frames (the paper's target edge initialisation)
+    edge_init: bool = True
+    window_mode: Literal["since_last", "duration", "count"] = "since_last"
+    window_duration_us: int = 20_000
+    window_event_count: int = 20_000
+    #: the template's time window; 20 ms, like the training pairs' ``PairConfig.template_window_us``
+    template_window_us: int = 20_000
+    #: "torch" runs the network with PyTorch; "onnx" runs the exported branches with onnxruntime
+    backend: Literal["torch", "onnx"] = "torch"
+    #: smallest width/height (pixels) the tracked box may shrink to
+    min_target_size: float = 2.0
+    #: threads for torch / onnxruntime; 0 keeps the library default (all cores). On a
+    #: machine shared with other busy processes use 1: a parallel region waits for
+    #: its slowest thread, and descheduled threads made the fast network's torch
+    #: forward 118 ms on 2 threads against 25 ms on 1 (docs/performance_tracking.md)
+    num_threads: int = 0
+
+    def __post_init__(self):
+        if self.num_scales < 1:
+            raise ConfigError(f"TrackerConfig.num_scales must be >= 1, got {self.num_scales}")
+        if self.scale_step < 1.0:
+            raise ConfigError(f"TrackerConfig.scale_step must be >= 1, got {self.scale_step}")
+        if not 0.0 < self.scale_penalty <= 1.0:
+            raise ConfigError(f"TrackerConfig.scale_penalty must be in (0, 1], got {self.scale_penalty}")
+        if not 0.0 <= self.scale_lr <= 1.0:
+            raise ConfigError(f"TrackerConfig.scale_lr must be in [0, 1], got {self.scale_lr}")
+        if not 0.0 <= self.window_influence <= 1.0:
+            raise ConfigError(
+                f"TrackerConfig.window_influence must be in [0, 1], got {self.window_influence}"
+            )
+        if self.response_upsample < 1:
+            raise ConfigError(
+                f"TrackerConfig.response_upsample must be >= 1, got {self.response_upsample}"
+            )
+        if self.edge_ratio < 0:
+            raise ConfigError(f"TrackerConfig.edge_ratio must be >= 0, got {self.edge_ratio}")
+        for name in ("window_duration_us", "window_event_count", "template_window_us"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"TrackerConfig.{name} must be positive, got {getattr(self, name)}")
+        if self.min_target_size <= 0:
+            raise ConfigError(
+                f"TrackerConfig.min_target_size must be positive, got {self.min_target_size}"
+            )
+        if self.num_threads < 0:
+            raise ConfigError(f"TrackerConfig.num_threads must be >= 0, got {self.num_threads}")
+
+
+_PRESETS = {
+    # The paper's tracker: SiamFC's 3-scale search with the SiamEvent edge detector.
+    "paper": {},
+    # One scale: a third of the per-update network work, at the cost of a fixed box size.
+    "fast": {"num_scales": 1},
+}
+
+TRACKER_PRESETS = tuple(_PRESETS)
+
+
+def tracker_preset(name: str, **overrides) -> TrackerConfig:
+    """The named preset (``"paper"`` or ``"fast"``) with ``overrides`` applied."""
+    if name not in _PRESETS:
+        raise ConfigError(f"unknown tracker preset {name!r}; choose one of {list(_PRESETS)}")
+    return TrackerConfig.from_dict({**_PRESETS[name], **overrides}, where=f"tracker preset {name!r}")

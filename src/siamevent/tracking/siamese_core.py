@@ -1,0 +1,213 @@
+"""The SiamFC-style search step shared by SiamEvent and the SiamFC-on-frames baseline.
+
+The core knows nothing about events or images: it takes the template tensor once
+and, per update, one search tensor per scale, already cropped and resized by the
+caller (events embedded by :mod:`siamevent.crops`, or image crops). It then
+
+1. runs the network branches (torch or onnxruntime) to get one response map per scale,
+2. upsamples each map bicubically (x16: 17 -> 272),
+3. multiplies the non-unit scales by the scale penalty and keeps the scale whose
+   map peaks highest,
+4. normalises that map, mixes in the cosine window (``window_influence``),
+5. maps the peak's displacement from the map centre back to sensor pixels,
+6. moves the target size toward the winning scale by ``scale_lr``,
+7. clamps centre and size to the sensor.
+
+This follows siamfc-pytorch's ``TrackerSiamFC.update`` step for step, except that
+the search region may be rectangular (SiamEvent resizes the (h/2 + 3w/2) x
+(w/2 + 3h/2) region to a square), so displacements are mapped per axis.
+
+Branches: any object with ``template(z) -> state`` and ``responses(state, x) ->
+(S, R, R) float32 ndarray`` works; a torch network exposing ``features`` and
+``correlate`` (``siamevent.models.SiamEventNet``) is wrapped in
+:class:`TorchBranches` automatically, and
+:class:`siamevent.tracking.onnx_backend.OnnxBranches` runs exported graphs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from siamevent.errors import TrackingError
+from siamevent.geometry import cosine_window, scale_factors
+from siamevent.tracking.config import TrackerConfig
+
+
+class TorchBranches:
+    """Run a ``features`` / ``correlate`` network in eval mode without autograd."""
+
+    def __init__(self, net):
+        import torch
+
+        self._torch = torch
+        self.net = net.eval()
+
+    def template(self, z: np.ndarray):
+        with self._torch.inference_mode():
+            return self.net.features(self._torch.from_numpy(np.ascontiguousarray(z, dtype=np.float32)))
+
+    def responses(self, template_features, x: np.ndarray) -> np.ndarray:
+        torch = self._torch
+        with torch.inference_mode():
+            xf = self.net.features(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)))
+            # A template batch of 1 is shared by every scale (siamevent.models.head).
+            out = self.net.correlate(template_features, xf)
+        return out[:, 0].numpy()
+
+
+def as_branches(net):
+    """``net`` itself if it already speaks the branches protocol, else a :class:`TorchBranches`."""
+    if hasattr(net, "template") and hasattr(net, "responses"):
+        return net
+    if hasattr(net, "features") and hasattr(net, "correlate"):
+        return TorchBranches(net)
+    raise TrackingError(
+        f"{type(net).__name__} is not a Siamese network: it needs features()/correlate() "
+        "(a torch SiamEventNet) or template()/responses() (an OnnxBranches)"
+    )
+
+
+@dataclass(frozen=True)
+class Location:
+    """The outcome of one search step."""
+
+    center: tuple[float, float]
+    target_size: tuple[float, float]
+    #: the highest raw (upsampled, unnormalised) response of the winning scale
+    peak_score: float
+    scale_index: int
+
+
+class SiameseLocator:
+    """Template once, then :meth:`locate` per update.
+
+    ``exemplar_size`` and ``instance_size`` are the square input sides of the
+    template and search tensors (127 and 255 in the paper). The network stride is
+    inferred from the response size as (instance - exemplar) / (R - 1), which holds
+    for any fully convolutional, unpadded backbone such as SiamFC's AlexNet.
+    """
+
+    def __init__(self, net, config: TrackerConfig, exemplar_size: int, instance_size: int):
+        if instance_size <= exemplar_size:
+            raise TrackingError(
+                f"instance_size ({instance_size}) must exceed exemplar_size ({exemplar_size}): "
+                "the search region has to be larger than the template"
+            )
+        self.branches = as_branches(net)
+        self.config = config
+        self.exemplar_size = int(exemplar_size)
+        self.instance_size = int(instance_size)
+        self.scales = scale_factors(config.num_scales, config.scale_step)
+        self._template = None
+        self._window = None
+        self._stride = None
+
+    def set_template(self, template: np.ndarray) -> None:
+        """Compute and keep the template features of a ``(C, E, E)`` or ``(1, C, E, E)`` tensor."""
+        z = np.asarray(template, dtype=np.float32)
+        if z.ndim == 3:
+            z = z[None]
+        if z.ndim != 4 or z.shape[0] != 1 or z.shape[-2:] != (self.exemplar_size, self.exemplar_size):
+            raise TrackingError(
+                f"template tensor must have shape (1, C, {self.exemplar_size}, {self.exemplar_size}), "
+                f"got {z.shape}"
+            )
+        self._template = self.branches.template(z)
+
+    @property
+    def has_template(self) -> bool:
+        return self._template is not None
+
+    def responses(self, search_tensors: np.ndarray) -> np.ndarray:
+        """Raw ``(S, R, R)`` response maps, one per scale, before any post-processing."""
+        if self._template is None:
+            raise TrackingError("set_template() must be called before locate()")
+        x = np.asarray(search_tensors, dtype=np.float32)
+        expected = (len(self.scales), self.instance_size, self.instance_size)
+        if x.ndim != 4 or (x.shape[0], x.shape[2], x.shape[3]) != expected:
+            raise TrackingError(
+                f"search tensors must have shape ({expected[0]}, C, {expected[1]}, {expected[2]}) "
+                f"(one per scale), got {x.shape}"
+            )
+        return self.branches.responses(self._template, x)
+
+    def _prepare(self, response_size: int) -> None:
+        if self._stride is not None:
+            return
+        if response_size < 2:
+            raise TrackingError(
+                f"the network returned a {response_size}x{response_size} response; at least 2x2 is "
+                "needed to locate a peak (make instance_size larger than exemplar_size)"
+            )
+        self._stride = (self.instance_size - self.exemplar_size) / (response_size - 1)
+        # Pre-weighted, so each step mixes it in with one in-place addition.
+        window = cosine_window(response_size * self.config.response_upsample)
+        self._window = (self.config.window_influence * window).astype(np.float32)
+
+    def locate(
+        self,
+        search_tensors: np.ndarray,
+        center,
+        target_size,
+        search_size,
+        sensor_size=None,
+    ) -> Location:
+        """One search step.
+
+        ``search_tensors`` is ``(S, C, I, I)``; tensor ``i`` covers the region of
+        size ``search_size * self.scales[i]`` (sensor pixels, per axis) centred on
+        ``center``. ``sensor_size = (width, height)`` clamps the result; ``None``
+        leaves it unclamped.
+        """
+        cfg = self.config
+        raw = self.responses(search_tensors)
+        self._prepare(raw.shape[-1])
+        upsampled_side = raw.shape[-1] * cfg.response_upsample
+        maps = np.stack([
+            cv2.resize(r, (upsampled_side, upsampled_side), interpolation=cv2.INTER_CUBIC)
+            for r in raw.astype(np.float32, copy=False)
+        ])
+        peaks = maps.reshape(len(maps), -1).max(axis=1)
+        middle = len(self.scales) // 2
+        penalised = peaks * np.where(np.arange(len(peaks)) == middle, 1.0, cfg.scale_penalty)
+        scale_index = int(np.argmax(penalised))
+
+        response = maps[scale_index]
+        peak_score = float(peaks[scale_index])
+        response -= response.min()
+        response *= (1.0 - cfg.window_influence) / (float(response.sum()) + 1e-16)
+        response += self._window
+        row, col = np.unravel_index(int(np.argmax(response)), response.shape)
+
+        centre_index = (upsampled_side - 1) / 2.0
+        scale = float(self.scales[scale_index])
+        pixels_per_instance = np.asarray(search_size, dtype=np.float64) * scale / self.instance_size
+        disp_instance = np.array([col - centre_index, row - centre_index]) * self._stride / cfg.response_upsample
+        cx, cy = np.asarray(center, dtype=np.float64) + disp_instance * pixels_per_instance
+
+        size_change = (1.0 - cfg.scale_lr) + cfg.scale_lr * scale
+        w, h = np.asarray(target_size, dtype=np.float64) * size_change
+        if sensor_size is not None:
+            cx, cy, w, h = clamp_state(cx, cy, w, h, sensor_size, cfg.min_target_size)
+        else:
+            w, h = max(w, cfg.min_target_size), max(h, cfg.min_target_size)
+        return Location((float(cx), float(cy)), (float(w), float(h)), peak_score, scale_index)
+
+
+def clamp_state(cx: float, cy: float, w: float, h: float, sensor_size, min_size: float):
+    """Keep the centre on the sensor and the size within ``[min_size, sensor]``.
+
+    Unlike :func:`siamevent.geometry.clamp_box` the box may overhang the border:
+    a target leaving the view keeps its size and its centre stays on the edge, as
+    in pysot's ``_bbox_clip``, instead of being pushed inward (which would drift).
+    """
+    width, height = sensor_size
+    return (
+        float(np.clip(cx, 0.0, width)),
+        float(np.clip(cy, 0.0, height)),
+        float(np.clip(w, min(min_size, width), width)),
+        float(np.clip(h, min(min_size, height), height)),
+    )

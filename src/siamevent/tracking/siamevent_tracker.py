@@ -1,0 +1,382 @@
+"""The online SiamEvent tracker (Chae, Wang, Yoon 2021, Sec. III and IV-A).
+
+Per update at time ``t_k`` it
+
+1. takes the window's events (``TrackerConfig.window_mode``; default ``(t_{k-1}, t_k]``),
+2. asks the edge detector whether the target region holds enough events; if not,
+   it returns the previous box at once (no embedding, no network),
+3. embeds the search region at every scale (one embedding on the largest
+   region's grid, resampled per scale: embedding is per pixel, so this equals
+   embedding each scale on its own),
+4. runs :class:`~siamevent.tracking.siamese_core.SiameseLocator` (SiamFC's search
+   step) and returns the new box.
+
+The template is embedded once, at init: from the target edge initialisation of
+the first frame when a sequence has frames (``edge_init``), otherwise from the
+events in ``(t_0 - template_window_us, t_0]``.
+
+Robustness (each covered by tests/test_tracker.py):
+
+* an empty window, or one with no events in the target region, keeps the box;
+* an init box partly or wholly off the sensor is clipped: its centre moved onto
+  the sensor, its size limited to ``[min_target_size, sensor]``; regions beyond
+  the sensor embed as zeros (the paper's padding);
+* a 2x2 box or one as large as the sensor tracks like any other (regions are
+  resampled to the crop size whatever their extent);
+* timestamps beyond the last event give empty windows, hence the last box;
+* timestamps that do not increase raise :class:`~siamevent.errors.TrackingError`.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+
+import numpy as np
+
+from siamevent.crops import crop_region_events, resample, sampling_grid
+from siamevent.errors import TrackingError
+from siamevent.events import EventStream
+from siamevent.geometry import check_box, search_region_size, target_region_size
+from siamevent.tracking.base import EventTracker, TrackResult, check_timestamps
+from siamevent.tracking.config import TrackerConfig, tracker_preset
+from siamevent.tracking.edge_detector import EdgeDetector
+from siamevent.tracking.siamese_core import SiameseLocator, clamp_state
+
+#: length of the demo scene: 100 GT rows at the generator's 50 Hz
+DEMO_DURATION_US = 2_000_000
+
+
+class SiamEventTracker(EventTracker):
+    """Track one target through an event stream with a trained ``SiamEventNet``.
+
+    ``net`` must embed events (``net.representation`` is a module). ``branches``
+    replaces the network run (e.g. an ``OnnxBranches`` loaded from exported
+    files); by default it follows ``config.backend``.
+    """
+
+    name = "siamevent"
+
+    def __init__(self, net, model_config, config: TrackerConfig | None = None, *, branches=None):
+        if getattr(net, "representation", None) is None:
+            raise TrackingError(
+                "SiamEventTracker needs a network that embeds events; a frames network "
+                "(representation='frames') belongs to the SiamFC-on-frames baseline"
+            )
+        from siamevent.representations import FastEmbedder
+
+        self.config = config if config is not None else tracker_preset("paper")
+        self.model_config = model_config
+        self.net = net.eval()
+        if self.config.num_threads:
+            import torch
+
+            torch.set_num_threads(self.config.num_threads)
+        if branches is None and self.config.backend == "onnx":
+            from siamevent.tracking.onnx_backend import OnnxBranches
+
+            branches = OnnxBranches.from_network(self.net, model_config, self.config.num_threads)
+        self.embedder = FastEmbedder.from_module(self.net.representation)
+        self.num_channels = int(self.net.representation.num_channels)
+        self.exemplar_size = int(model_config.exemplar_size)
+        self.instance_size = int(model_config.instance_size)
+        self.locator = SiameseLocator(
+            branches if branches is not None else self.net, self.config,
+            self.exemplar_size, self.instance_size,
+        )
+        self.edge_detector = EdgeDetector(self.config.edge_ratio) if self.config.edge_detector else None
+        self._center = None
+        self._size = None
+        self._sensor = None
+        self._t_last = None
+        self.num_updates = 0
+        self.num_skipped = 0
+
+    @classmethod
+    def from_pretrained(cls, config: str = "fast", weights: str | os.PathLike | None = None,
+                        **overrides) -> "SiamEventTracker":
+        """The tracker of preset ``config`` ("fast" or "paper") with its trained network.
+
+        ``weights`` defaults to the checkpoint shipped in ``siamevent/weights/<config>/``;
+        ``overrides`` are :class:`TrackerConfig` fields (e.g. ``backend="onnx"``).
+        """
+        from siamevent.tracking.pretrained import load_pretrained
+
+        tracker_config = tracker_preset(config, **overrides)
+        net, experiment = load_pretrained(config, weights)
+        return cls(net, experiment.model, tracker_config)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def box(self) -> tuple[float, float, float, float]:
+        if self._center is None:
+            raise TrackingError("the tracker has no target yet: call init() first")
+        (cx, cy), (w, h) = self._center, self._size
+        return cx - w / 2.0, cy - h / 2.0, w, h
+
+    # ------------------------------------------------------------------ windows
+    def window(self, stream: EventStream, t_prev: int, t_now: int) -> EventStream:
+        cfg = self.config
+        if cfg.window_mode == "since_last":
+            return stream.slice_time_right_closed(t_prev, t_now)
+        if cfg.window_mode == "duration":
+            return stream.slice_time_right_closed(t_now - cfg.window_duration_us, t_now)
+        end = int(np.searchsorted(stream.t, t_now, "right"))
+        start = max(end - cfg.window_event_count, 0)
+        return EventStream(stream.events[start:end], stream.width, stream.height)
+
+    def init_events(self, stream: EventStream, t_us: int) -> EventStream:
+        return stream.slice_time_right_closed(t_us - self.config.template_window_us, t_us)
+
+    def _window_start(self, events: EventStream, t_now: int) -> int:
+        """Start t0 of the window ``(t0, t_now]`` that normalises event times."""
+        cfg = self.config
+        if cfg.window_mode == "since_last":
+            return self._t_last
+        if cfg.window_mode == "duration":
+            return t_now - cfg.window_duration_us
+        return events.t_first - 1 if len(events) else self._t_last
+
+    # ------------------------------------------------------------------ tracking
+    def init(self, events: EventStream, box, t_us: int, *, time_window=None) -> None:
+        """Embed the template around ``box`` from ``events``.
+
+        ``time_window = (t0, t1)`` normalises the template's event times; it
+        defaults to ``(t_us - template_window_us, t_us)``, the window
+        :meth:`init_events` selects.
+        """
+        x, y, w, h = check_box(box, "init box")
+        self._sensor = (int(events.width), int(events.height))
+        if self._sensor[0] <= 0 or self._sensor[1] <= 0:
+            raise TrackingError(
+                f"the event stream has no sensor size ({events.width}x{events.height}); "
+                "pass width/height when reading the events"
+            )
+        cx, cy, w, h = clamp_state(x + w / 2.0, y + h / 2.0, w, h, self._sensor,
+                                   self.config.min_target_size)
+        t0, t1 = time_window if time_window is not None else (
+            int(t_us) - self.config.template_window_us, int(t_us))
+        rw, rh = target_region_size(w, h)
+        template = self.embed_regions(events, (cx, cy), [(rw, rh)], self.exemplar_size, int(t0), int(t1))
+        self.locator.set_template(template)
+        self._center, self._size = (cx, cy), (w, h)
+        self._t_last = int(t_us)
+        self.num_updates = 0
+        self.num_skipped = 0
+
+    def update(self, events: EventStream, t_us: int) -> tuple[float, float, float, float]:
+        if self._t_last is None:
+            raise TrackingError("update() before init(): call init(events, box, t_us) first")
+        t_us = int(t_us)
+        if t_us <= self._t_last:
+            raise TrackingError(
+                f"update time {t_us} us does not follow the previous time {self._t_last} us; "
+                "timestamps must increase strictly"
+            )
+        t0 = self._window_start(events, t_us)
+        self._t_last = t_us
+        self.num_updates += 1
+        if len(events) == 0 or (
+            self.edge_detector is not None and self.edge_detector.is_static(events, self._center, self._size)
+        ):
+            self.num_skipped += 1
+            return self.box
+        search_size = search_region_size(*self._size, self.exemplar_size, self.instance_size)
+        tensors = self.search_tensors(events, search_size, t0, t_us)
+        location = self.locator.locate(tensors, self._center, self._size, search_size, self._sensor)
+        self._center, self._size = location.center, location.target_size
+        return self.box
+
+    def search_tensors(self, events: EventStream, search_size, t0: int, t1: int) -> np.ndarray:
+        """``(S, C, I, I)`` search crops around the current centre, one per scale."""
+        sw, sh = search_size
+        sizes = [(sw * scale, sh * scale) for scale in self.locator.scales]
+        return self.embed_regions(events, self._center, sizes, self.instance_size, t0, t1)
+
+    def embed_regions(self, events: EventStream, center, sizes, out_size: int, t0: int, t1: int) -> np.ndarray:
+        """``(len(sizes), C, out, out)`` crops of nested regions centred on ``center``.
+
+        The events are embedded once, on the grid of the largest region, and
+        every region is resampled from that one grid in a single ``grid_sample``
+        call with the sample points of :mod:`siamevent.crops`. The embedding is
+        per pixel, so this equals embedding each region on its own.
+        """
+        import torch
+
+        cx, cy = center
+        largest_w = max(w for w, _ in sizes)
+        largest_h = max(h for _, h in sizes)
+        region = crop_region_events(events, cx, cy, largest_w, largest_h, out_size, t0=t0, t1=t1)
+        if region.grid_width == 0 or region.grid_height == 0:
+            return np.zeros((len(sizes), self.num_channels, out_size, out_size), dtype=np.float32)
+        grid = self.embedder(region.x, region.y, region.t, region.p,
+                             region.grid_height, region.grid_width, t0, t1)
+        points = np.stack([
+            sampling_grid((cx, cy, rw, rh), out_size, region.origin_x, region.origin_y,
+                          region.grid_width, region.grid_height)
+            for rw, rh in sizes
+        ])
+        grids = torch.from_numpy(np.ascontiguousarray(grid, dtype=np.float32))[None]
+        with torch.inference_mode():
+            crops = resample(grids.expand(len(sizes), *grids.shape[1:]), torch.from_numpy(points))
+        return crops.numpy()
+
+    def track(self, stream: EventStream, init_box, timestamps_us: Iterable[int], *,
+              template_events: EventStream | None = None, template_window=None) -> Iterator[tuple]:
+        """Yield ``(t_us, box, compute_s)`` per timestamp; the first is the (clipped) init box.
+
+        ``template_events`` (with their ``template_window``) replace the events
+        before the init time, e.g. the target edge initialisation.
+        """
+        ts = check_timestamps(list(timestamps_us))
+        start = time.perf_counter()
+        if template_events is None:
+            self.init(self.init_events(stream, int(ts[0])), init_box, int(ts[0]))
+        else:
+            self.init(template_events, init_box, int(ts[0]), time_window=template_window)
+        yield int(ts[0]), self.box, time.perf_counter() - start
+        for t_prev, t_now in zip(ts[:-1], ts[1:]):
+            start = time.perf_counter()
+            box = self.update(self.window(stream, int(t_prev), int(t_now)), int(t_now))
+            yield int(t_now), box, time.perf_counter() - start
+
+    def edge_init_template(self, sequence, box, t_us: int):
+        """``(events, window)`` of the target edge initialisation of the sequence's frame at ``t_us``,
+        or ``(None, None)`` when the sequence has no frame at that time."""
+        import cv2
+
+        from siamevent.simulator.edge_init import target_edge_events
+
+        rows = np.flatnonzero(sequence.timestamps_us == t_us)
+        if not sequence.has_frames or len(rows) == 0:
+            return None, None
+        path = sequence.frame_paths()[int(rows[0])]
+        frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if frame is None:
+            raise TrackingError(f"{path}: unreadable image; edge initialisation needs the first frame")
+        # The sweep spans the template window, as in the training pairs
+        # (siamevent.training.pairs), so template times normalise the same way.
+        span = self.config.template_window_us
+        events = target_edge_events(frame, box, t_us=t_us, duration_us=span)
+        return events, (t_us - span, t_us)
+
+    def track_sequence(self, sequence, init_box=None, timestamps_us=None) -> TrackResult:
+        ts = sequence.timestamps_us if timestamps_us is None else check_timestamps(timestamps_us)
+        box = sequence.init_box if init_box is None else init_box
+        template_events, template_window = (None, None)
+        if self.config.edge_init:
+            template_events, template_window = self.edge_init_template(sequence, box, int(ts[0]))
+        rows = self.track(sequence.events(), box, ts, template_events=template_events,
+                          template_window=template_window)
+        return self.collect(rows, template="edge_init" if template_events is not None else "events")
+
+    def collect(self, rows, **info) -> TrackResult:
+        """Run :meth:`track`'s iterator ``rows`` to the end into a :class:`TrackResult`."""
+        rows = list(rows)
+        return TrackResult(
+            boxes=np.array([r[1] for r in rows], dtype=np.float64),
+            timestamps_us=np.array([r[0] for r in rows], dtype=np.int64),
+            compute_s=np.array([r[2] for r in rows], dtype=np.float64),
+            info={**info, "updates": self.num_updates, "skipped": self.num_skipped},
+        )
+
+
+# --------------------------------------------------------------------------- entry points
+def track_input(
+    input_path: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    init_box=None,
+    timestamps_path: str | os.PathLike | None = None,
+    every_ms: float | None = None,
+    config: str = "fast",
+    weights: str | os.PathLike | None = None,
+    video: str | os.PathLike | None = None,
+    tracker: SiamEventTracker | None = None,
+) -> dict:
+    """Track through an event file or a sequence directory and write one ``x,y,w,h`` line per timestamp.
+
+    A sequence directory supplies the defaults: its first GT row as ``init_box``
+    and its ``timestamps.txt``; a plain event file needs ``init_box`` and
+    ``timestamps_path`` or ``every_ms`` (from its first event to its last).
+    Returns ``{"frames", "seconds", "fps", "out"}`` plus ``"video"`` and, when the
+    timestamps are the sequence's GT rows, ``"success"`` (got10k success score).
+    """
+    from siamevent.data.sequence import Sequence, is_sequence_dir, read_timestamps_us, write_boxes
+    from siamevent.tracking.render import timestamps_every
+
+    input_path = Path(input_path)
+    if timestamps_path is not None and every_ms is not None:
+        raise TrackingError("give either --timestamps or --every-ms, not both")
+    sequence = Sequence(input_path) if input_path.is_dir() and is_sequence_dir(input_path) else None
+    if sequence is None:
+        if input_path.is_dir():
+            raise TrackingError(
+                f"{input_path}: a directory but not a sequence (it lacks groundtruth_rect.txt or meta.json)"
+            )
+        from siamevent.events.io import read_events
+
+        stream = read_events(input_path)
+        if init_box is None:
+            raise TrackingError(f"{input_path}: an event file has no ground truth; pass --init x,y,w,h")
+    else:
+        stream = sequence.events()
+    if timestamps_path is not None:
+        timestamps = read_timestamps_us(timestamps_path)
+    elif every_ms is not None:
+        if sequence is not None:
+            start = int(sequence.timestamps_us[0])
+        elif len(stream):
+            start = stream.t_first
+        else:
+            raise TrackingError(f"{input_path}: holds no events, so --every-ms has no time span")
+        timestamps = timestamps_every(start, stream.t_last if len(stream) else start, every_ms)
+    elif sequence is not None:
+        timestamps = sequence.timestamps_us
+    else:
+        raise TrackingError(f"{input_path}: pass --timestamps TS.txt or --every-ms N for an event file")
+
+    tracker = tracker if tracker is not None else SiamEventTracker.from_pretrained(config, weights)
+    if sequence is not None:
+        result = tracker.track_sequence(sequence, init_box, timestamps)
+    else:
+        result = tracker.collect(tracker.track(stream, init_box, timestamps), template="events")
+    write_boxes(out, result.boxes)
+    seconds = float(result.compute_s.sum())
+    summary = {
+        "frames": int(len(result.boxes)),
+        "seconds": round(seconds, 4),
+        "fps": round(len(result.boxes) / seconds, 2) if seconds > 0 else None,
+        "out": str(out),
+    }
+    gt = None
+    if sequence is not None and np.array_equal(result.timestamps_us, sequence.timestamps_us):
+        from siamevent.evaluation.metrics import evaluate_boxes
+
+        gt = sequence.groundtruth
+        summary["success"] = round(float(evaluate_boxes(result.boxes, gt).success_score), 4)
+    if video is not None:
+        from siamevent.tracking.render import render_video
+
+        summary["video"] = str(render_video(stream, result.timestamps_us, video, boxes=result.boxes, gt=gt))
+    return summary
+
+
+def run_demo(out_dir: str | os.PathLike = "siamevent-demo", *, config: str = "fast",
+             weights: str | os.PathLike | None = None, seed: int = 7) -> dict:
+    """Generate one procedural scene, track it with the shipped weights, write the video and boxes.
+
+    Writes ``<out_dir>/sequence/`` (the scene), ``boxes.txt`` and ``demo.mp4``
+    (``demo.gif`` where OpenCV has no MP4 encoder). Returns :func:`track_input`'s summary.
+    """
+    from siamevent.data.generator import SceneConfig, generate_scene
+
+    out_dir = Path(out_dir)
+    tracker = SiamEventTracker.from_pretrained(config, weights)
+    # No blurred frames: the demo tracks events only, and blur rendering costs time.
+    scene = generate_scene(SceneConfig(duration_us=DEMO_DURATION_US, blur_ns=()), seed)
+    sequence_dir = out_dir / "sequence"
+    scene.to_sequence(sequence_dir, overwrite=True)
+    return track_input(sequence_dir, out_dir / "boxes.txt", video=out_dir / "demo.mp4", tracker=tracker)

@@ -1,0 +1,372 @@
+"""The online SiamEvent tracker: config, search core, edge detector, windows and robustness."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from siamevent.crops import embed_region
+from siamevent.errors import CheckpointError, ConfigError, TrackingError
+from siamevent.events import EventStream
+from siamevent.geometry import search_region_size
+from siamevent.models import SiamEventNet
+from siamevent.tracking import pretrained
+from siamevent.tracking.config import TrackerConfig, tracker_preset
+from siamevent.tracking.edge_detector import EdgeDetector, count_region_events, edge_threshold
+from siamevent.tracking.siamese_core import SiameseLocator
+from siamevent.tracking.siamevent_tracker import SiamEventTracker
+from siamevent.training.config import ModelConfig
+
+WIDTH, HEIGHT = 128, 96
+#: the smallest crops the backbone accepts: a 6x6 response, cheap enough for tests
+SMALL_MODEL = ModelConfig(representation="count2", exemplar_size=87, instance_size=127, width_mult=0.25)
+
+
+def moving_square(num_steps: int = 6, step_us: int = 20_000, speed_px: float = 3.0,
+                  start=(40.0, 30.0), size: int = 20, seed: int = 0):
+    """Events on the outline of a square moving right; returns (stream, boxes, timestamps)."""
+    rng = np.random.default_rng(seed)
+    xs, ys, ts, ps = [], [], [], []
+    boxes, stamps = [], []
+    for k in range(num_steps + 1):
+        t_k = k * step_us
+        x0, y0 = start[0] + speed_px * k, start[1]
+        boxes.append((x0, y0, size, size))
+        stamps.append(t_k)
+        if k == 0:
+            t_lo = -step_us
+        else:
+            t_lo = (k - 1) * step_us
+        edge = np.arange(size)
+        outline_x = np.concatenate([x0 + edge, x0 + edge, np.full(size, x0), np.full(size, x0 + size - 1)])
+        outline_y = np.concatenate([np.full(size, y0), np.full(size, y0 + size - 1), y0 + edge, y0 + edge])
+        reps = 3
+        xs.append(np.repeat(outline_x, reps))
+        ys.append(np.repeat(outline_y, reps))
+        ts.append(rng.integers(t_lo + 1, t_k + 1, size=len(outline_x) * reps))
+        ps.append(rng.integers(0, 2, size=len(outline_x) * reps))
+    x, y, t, p = (np.concatenate(a) for a in (xs, ys, ts, ps))
+    order = np.argsort(t, kind="stable")
+    stream = EventStream.from_arrays(np.rint(x[order]), np.rint(y[order]), t[order], p[order], WIDTH, HEIGHT)
+    return stream, np.array(boxes, dtype=np.float64), np.array(stamps, dtype=np.int64)
+
+
+def make_tracker(model_config: ModelConfig = SMALL_MODEL, **overrides) -> SiamEventTracker:
+    torch.manual_seed(0)
+    net = SiamEventNet(model_config)
+    return SiamEventTracker(net, model_config, tracker_preset("paper", **overrides))
+
+
+class ForwardCounter:
+    """Counts calls of the backbone's forward (template and search alike)."""
+
+    def __init__(self, tracker: SiamEventTracker):
+        self.calls = 0
+        backbone = tracker.net.backbone
+        original = backbone.forward
+
+        def counted(x):
+            self.calls += 1
+            return original(x)
+
+        backbone.forward = counted
+
+
+@pytest.fixture(scope="module")
+def square():
+    return moving_square()
+
+
+# ------------------------------------------------------------------ config
+def test_presets_hold_the_paper_constants():
+    paper = tracker_preset("paper")
+    assert (paper.num_scales, paper.scale_step, paper.scale_penalty, paper.scale_lr) == (3, 1.0375, 0.9745, 0.59)
+    assert paper.window_influence == 0.176 and paper.response_upsample == 16
+    assert paper.edge_detector and paper.edge_init and paper.edge_ratio == 0.05
+    assert paper.window_mode == "since_last"
+    assert tracker_preset("fast").num_scales == 1
+    assert tracker_preset("fast", backend="onnx").backend == "onnx"
+
+
+def test_config_rejects_unknown_keys_and_bad_values():
+    with pytest.raises(ConfigError, match="unknown key"):
+        TrackerConfig.from_dict({"num_scale": 3})
+    with pytest.raises(ConfigError, match="window_mode"):
+        TrackerConfig.from_dict({"window_mode": "sometimes"})
+    with pytest.raises(ConfigError, match="scale_lr"):
+        TrackerConfig(scale_lr=1.5)
+    with pytest.raises(ConfigError, match="unknown tracker preset"):
+        tracker_preset("slow")
+
+
+# ------------------------------------------------------------------ core
+class PeakBranches:
+    """Branches stand-in: responses are fixed maps, one per scale (no network)."""
+
+    def __init__(self, maps: np.ndarray):
+        self.maps = maps.astype(np.float32)
+
+    def template(self, z):
+        return z
+
+    def responses(self, template_features, x):
+        return self.maps[: len(x)]
+
+
+def peak_map(row: int, col: int, size: int = 17, height: float = 1.0) -> np.ndarray:
+    yy, xx = np.mgrid[:size, :size]
+    return height * np.exp(-((yy - row) ** 2 + (xx - col) ** 2) / 2.0)
+
+
+def test_locator_maps_the_peak_back_to_sensor_pixels():
+    # Peak 4 cells right and 2 cells up of the centre of a 17x17 map: with stride 8
+    # that is (32, -16) instance pixels; the search region is 510 x 255 sensor pixels
+    # for 255 instance pixels, i.e. 2 and 1 sensor pixels per instance pixel.
+    cfg = TrackerConfig(num_scales=1, window_influence=0.0)
+    locator = SiameseLocator(PeakBranches(peak_map(6, 12)[None]), cfg, 127, 255)
+    locator.set_template(np.zeros((1, 2, 127, 127), np.float32))
+    loc = locator.locate(np.zeros((1, 2, 255, 255), np.float32), (300.0, 200.0), (40.0, 30.0), (510.0, 255.0))
+    assert loc.center[0] == pytest.approx(300.0 + 64.0, abs=1.0)
+    assert loc.center[1] == pytest.approx(200.0 - 16.0, abs=0.5)
+    assert loc.target_size == (40.0, 30.0)
+    assert loc.scale_index == 0
+
+
+def test_locator_scale_penalty_and_learning_rate():
+    cfg = tracker_preset("paper", window_influence=0.0)
+    centre = peak_map(8, 8)
+    # Scale 0 peaks 1% higher than the unit scale: the 0.9745 penalty keeps the unit scale.
+    close = np.stack([1.01 * centre, centre, 0.5 * centre])
+    locator = SiameseLocator(PeakBranches(close), cfg, 127, 255)
+    locator.set_template(np.zeros((2, 127, 127), np.float32))
+    search = np.zeros((3, 2, 255, 255), np.float32)
+    assert locator.locate(search, (50, 50), (20, 20), (80, 80)).scale_index == 1
+    # Scale 0 peaks 10% higher: it wins, and the size moves 59% of the way to it.
+    locator.branches = PeakBranches(np.stack([1.1 * centre, centre, 0.5 * centre]))
+    loc = locator.locate(search, (50, 50), (20, 20), (80, 80))
+    assert loc.scale_index == 0
+    expected = 20 * ((1 - 0.59) + 0.59 / 1.0375)
+    assert loc.target_size == pytest.approx((expected, expected))
+    assert loc.center == pytest.approx((50.0, 50.0), abs=0.2)  # half an upsampled cell
+
+
+def test_locator_cosine_window_pulls_toward_the_centre():
+    flat_peaks = peak_map(8, 8) + peak_map(8, 14, height=1.02)
+    without = SiameseLocator(PeakBranches(flat_peaks[None]), TrackerConfig(num_scales=1, window_influence=0.0), 127, 255)
+    with_window = SiameseLocator(PeakBranches(flat_peaks[None]), TrackerConfig(num_scales=1), 127, 255)
+    for locator in (without, with_window):
+        locator.set_template(np.zeros((2, 127, 127), np.float32))
+    args = (np.zeros((1, 2, 255, 255), np.float32), (100, 100), (20, 20), (255, 255))
+    assert without.locate(*args).center[0] > 140  # the slightly higher, off-centre peak
+    assert with_window.locate(*args).center[0] == pytest.approx(100, abs=2)
+
+
+def test_locator_clamps_to_the_sensor():
+    locator = SiameseLocator(PeakBranches(peak_map(8, 16)[None]), TrackerConfig(num_scales=1, window_influence=0.0), 127, 255)
+    locator.set_template(np.zeros((2, 127, 127), np.float32))
+    loc = locator.locate(np.zeros((1, 2, 255, 255), np.float32), (95, 50), (300, 20), (400, 400), (100, 80))
+    assert loc.center[0] == 100.0 and loc.target_size == (100.0, 20.0)
+
+
+def test_locator_rejects_wrong_shapes():
+    locator = SiameseLocator(PeakBranches(peak_map(8, 8)[None]), TrackerConfig(num_scales=1), 127, 255)
+    with pytest.raises(TrackingError, match="set_template"):
+        locator.locate(np.zeros((1, 2, 255, 255)), (0, 0), (1, 1), (1, 1))
+    with pytest.raises(TrackingError, match="template tensor"):
+        locator.set_template(np.zeros((2, 100, 100)))
+    locator.set_template(np.zeros((2, 127, 127)))
+    with pytest.raises(TrackingError, match="one per scale"):
+        locator.locate(np.zeros((3, 2, 255, 255)), (0, 0), (1, 1), (1, 1))
+
+
+# ------------------------------------------------------------------ embedding
+def test_search_tensors_equal_embedding_each_scale_alone(square):
+    stream, boxes, ts = square
+    tracker = make_tracker()
+    tracker.init(tracker.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+    window = tracker.window(stream, int(ts[0]), int(ts[1]))
+    size = search_region_size(*tracker._size, 87, 127)
+    tensors = tracker.search_tensors(window, size, int(ts[0]), int(ts[1]))
+    for i, scale in enumerate(tracker.locator.scales):
+        alone = embed_region(tracker.embedder, window, *tracker._center, size[0] * scale, size[1] * scale,
+                             127, int(ts[0]), int(ts[1]))
+        # float32 rounding of grid_sample's normalised coordinates differs with the grid size
+        np.testing.assert_allclose(tensors[i], alone, rtol=1e-4, atol=1e-4)
+
+
+# ------------------------------------------------------------------ edge detector
+def test_edge_detector_threshold_is_five_percent_of_the_region():
+    # 20 x 20 target: region (10 + 30) x (10 + 30) = 40 x 40 = 1600 px -> T = 80
+    assert edge_threshold(20, 20, 0.05) == pytest.approx(80.0)
+    xs = np.arange(80) % 40 + 20
+    stream = EventStream.from_arrays(xs, np.full(80, 30), np.arange(80), np.ones(80), WIDTH, HEIGHT)
+    assert count_region_events(stream, 40, 30, 40, 40) == 80
+    detector = EdgeDetector(0.05)
+    assert detector.is_static(stream, (40, 30), (20, 20))  # 80 <= 80: pause
+    more = EventStream.from_arrays(np.append(xs, 40), np.full(81, 30), np.arange(81), np.ones(81), WIDTH, HEIGHT)
+    assert not detector.is_static(more, (40, 30), (20, 20))
+    assert count_region_events(stream, 200, 200, 40, 40) == 0
+
+
+def test_edge_detector_skips_all_network_work(square):
+    stream, boxes, ts = square
+    tracker = make_tracker()
+    counter = ForwardCounter(tracker)
+    tracker.init(tracker.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+    assert counter.calls == 1  # the template
+    before = tracker.box
+    # 5 events in the target region: far below 5% of its 1600 px.
+    sparse = EventStream.from_arrays([45, 46, 47, 48, 49], [30] * 5, np.arange(1, 6) + ts[0], [1] * 5, WIDTH, HEIGHT)
+    embed_calls = []
+    tracker.embedder = lambda *a, **k: embed_calls.append(1)
+    assert tracker.update(sparse, int(ts[0]) + 10) == before
+    assert counter.calls == 1 and not embed_calls
+    assert tracker.num_skipped == 1
+
+
+def test_dense_window_runs_the_network(square):
+    stream, boxes, ts = square
+    tracker = make_tracker()
+    counter = ForwardCounter(tracker)
+    tracker.init(tracker.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+    tracker.update(tracker.window(stream, int(ts[0]), int(ts[1])), int(ts[1]))
+    assert counter.calls == 2 and tracker.num_skipped == 0
+
+
+# ------------------------------------------------------------------ windows
+def test_window_modes(square):
+    stream, _, ts = square
+    since_last = make_tracker().window(stream, 20_000, 40_000)
+    assert since_last.t.min() > 20_000 and since_last.t.max() <= 40_000
+    duration = make_tracker(window_mode="duration", window_duration_us=5_000).window(stream, 20_000, 40_000)
+    assert duration.t.min() > 35_000 and duration.t.max() <= 40_000
+    count = make_tracker(window_mode="count", window_event_count=100).window(stream, 20_000, 40_000)
+    assert len(count) == 100 and count.t.max() <= 40_000
+    assert np.array_equal(count.events, stream.events[np.searchsorted(stream.t, 40_000, "right") - 100:][:100])
+    template = make_tracker(template_window_us=10_000).init_events(stream, 20_000)
+    assert template.t.min() > 10_000 and template.t.max() <= 20_000
+
+
+# ------------------------------------------------------------------ tracking and robustness
+def test_track_yields_one_finite_box_per_timestamp(square):
+    stream, boxes, ts = square
+    rows = list(make_tracker().track(stream, boxes[0], ts))
+    assert [r[0] for r in rows] == list(ts)
+    assert rows[0][1] == tuple(boxes[0])
+    out = np.array([r[1] for r in rows])
+    assert np.all(np.isfinite(out))
+    assert all(r[2] >= 0 for r in rows)
+
+
+def test_empty_window_keeps_the_box(square):
+    stream, boxes, ts = square
+    for edge_detector in (True, False):
+        tracker = make_tracker(edge_detector=edge_detector)
+        counter = ForwardCounter(tracker)
+        tracker.init(tracker.init_events(stream, 0), boxes[0], 0)
+        assert tracker.update(EventStream.empty(WIDTH, HEIGHT), 5_000) == tuple(boxes[0])
+        assert counter.calls == 1
+
+
+def test_events_outside_the_region(square):
+    _, boxes, _ = square
+    far = EventStream.from_arrays(np.full(500, 120), np.full(500, 90), np.arange(1, 501) * 10,
+                                  np.ones(500), WIDTH, HEIGHT)
+    for edge_detector in (True, False):
+        tracker = make_tracker(edge_detector=edge_detector)
+        tracker.init(EventStream.empty(WIDTH, HEIGHT), boxes[0], 0)
+        box = tracker.update(far, 6_000)
+        assert np.all(np.isfinite(box)) and box[2] > 0 and box[3] > 0
+        if edge_detector:
+            assert box == tuple(boxes[0])
+
+
+@pytest.mark.parametrize("box", [(-10.0, -8.0, 30.0, 24.0), (500.0, 400.0, 20.0, 20.0), (120.0, 50.0, 40.0, 20.0)])
+def test_box_partly_or_wholly_outside_the_sensor(square, box):
+    stream, _, ts = square
+    rows = list(make_tracker(edge_detector=False).track(stream, box, ts[:3]))
+    for _, (x, y, w, h), _ in rows:
+        assert 0 <= x + w / 2 <= WIDTH and 0 <= y + h / 2 <= HEIGHT
+        assert 0 < w <= WIDTH and 0 < h <= HEIGHT
+
+
+@pytest.mark.parametrize("box", [(50.0, 40.0, 2.0, 2.0), (0.0, 0.0, float(WIDTH), float(HEIGHT))])
+def test_tiny_and_sensor_sized_boxes(square, box):
+    stream, _, ts = square
+    rows = list(make_tracker(edge_detector=False).track(stream, box, ts[:3]))
+    sizes = np.array([r[1][2:] for r in rows])
+    assert np.all(np.isfinite(sizes)) and np.all(sizes >= 2.0)
+    assert np.all(sizes[:, 0] <= WIDTH) and np.all(sizes[:, 1] <= HEIGHT)
+
+
+def test_timestamps_beyond_the_stream_keep_the_last_box(square):
+    stream, boxes, ts = square
+    # The first late window still holds the stream's remaining events; the next two are empty.
+    later = np.concatenate([ts[:3], ts[-1] + np.array([1, 2, 3]) * 1_000_000])
+    rows = list(make_tracker().track(stream, boxes[0], later))
+    assert len(rows) == 6
+    assert rows[-1][1] == rows[-2][1] == rows[-3][1]
+
+
+def test_non_increasing_timestamps_raise(square):
+    stream, boxes, ts = square
+    with pytest.raises(TrackingError, match="increase strictly"):
+        list(make_tracker().track(stream, boxes[0], [0, 20_000, 20_000]))
+    tracker = make_tracker()
+    tracker.init(stream, boxes[0], 20_000)
+    with pytest.raises(TrackingError, match="does not follow"):
+        tracker.update(stream, 10_000)
+    with pytest.raises(TrackingError, match="init"):
+        make_tracker().update(stream, 10_000)
+
+
+def test_track_sequence_uses_edge_initialisation(tmp_path, square):
+    import cv2
+
+    from siamevent.data.sequence import Sequence
+
+    stream, boxes, ts = square
+
+    def write_frames(folder):
+        (folder / "frames").mkdir()
+        for k, (x, y, w, h) in enumerate(boxes):
+            image = np.full((HEIGHT, WIDTH, 3), 40, np.uint8)
+            image[int(y):int(y + h), int(x):int(x + w)] = 220
+            cv2.imwrite(str(folder / "frames" / f"{k:06d}.png"), image)
+
+    sequence = Sequence.create(tmp_path / "seq", stream, boxes, ts, {"source": "test"}, extra_writer=write_frames)
+    tracker = make_tracker()
+    events, window = tracker.edge_init_template(sequence, boxes[0], int(ts[0]))
+    assert window == (int(ts[0]) - tracker.config.template_window_us, int(ts[0]))
+    assert count_region_events(events, 50, 40, 40, 40) > 50  # the square's outline fired
+    result = tracker.track_sequence(sequence)
+    assert result.info["template"] == "edge_init"
+    assert result.boxes.shape == (len(ts), 4) and np.array_equal(result.timestamps_us, ts)
+    assert make_tracker(edge_init=False).track_sequence(sequence).info["template"] == "events"
+
+
+def test_frames_network_is_refused():
+    net = SiamEventNet(ModelConfig(representation="frames", exemplar_size=87, instance_size=127, width_mult=0.25))
+    with pytest.raises(TrackingError, match="frames"):
+        SiamEventTracker(net, net.config)
+
+
+def test_missing_shipped_weights_name_the_path(tmp_path, monkeypatch):
+    monkeypatch.setattr(pretrained, "WEIGHTS_DIR", tmp_path)
+    with pytest.raises(CheckpointError, match=r"fast[/\\]model\.pt.*--weights"):
+        SiamEventTracker.from_pretrained("fast")
+
+
+def test_from_pretrained_loads_a_checkpoint(tmp_path, square):
+    from siamevent.training.checkpoint import save_checkpoint
+    from siamevent.training.config import ExperimentConfig
+
+    torch.manual_seed(0)
+    net = SiamEventNet(SMALL_MODEL)
+    path = save_checkpoint(tmp_path / "model.pt", net, ExperimentConfig(name="test", model=SMALL_MODEL))
+    tracker = SiamEventTracker.from_pretrained("paper", weights=path, window_mode="duration")
+    assert tracker.config.window_mode == "duration" and tracker.config.num_scales == 3
+    stream, boxes, ts = square
+    reference = list(make_tracker(window_mode="duration").track(stream, boxes[0], ts))
+    assert [r[1] for r in tracker.track(stream, boxes[0], ts)] == [r[1] for r in reference]
