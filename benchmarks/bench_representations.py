@@ -10,6 +10,12 @@ also compiles the numba kernels.
 
     python benchmarks/bench_representations.py            # 2 M events, 346 x 260
     python benchmarks/bench_representations.py --events 200000 --repeats 3
+
+``--compare-with`` adds the EST rows of another version of ``fast.py`` to the
+same round-robin, a same-process A/B on the same events:
+
+    git show HEAD:src/siamevent/representations/fast.py > /tmp/fast_before.py
+    python benchmarks/bench_representations.py --compare-with /tmp/fast_before.py
 """
 
 from __future__ import annotations
@@ -33,7 +39,17 @@ def synthetic_events(num_events: int, width: int, height: int, seed: int):
     return x, y, t, p
 
 
-def build_contenders(x, y, t, p, width: int, height: int):
+def load_fast_module(path: str):
+    """Import another version of ``siamevent.representations.fast`` under a private name."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("fast_under_comparison", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def build_contenders(x, y, t, p, width: int, height: int, compare_with: str | None = None):
     import tonic
 
     from siamevent.representations import EventSpikeTensor, FastEmbedder
@@ -52,13 +68,20 @@ def build_contenders(x, y, t, p, width: int, height: int):
         with torch.no_grad():
             est_module(module_input, height, width)
 
-    return {
+    contenders = {
         "EST fast path (trilinear)": lambda: est_fast(x, y, t, p, height, width),
         "EST fast path (kernel table)": lambda: est_table(x, y, t, p, height, width),
         "EST module forward (torch)": run_module,
         "voxel2 fast path": lambda: voxel_fast(x, y, t, p, height, width),
         "tonic ToVoxelGrid (2 bins)": lambda: tonic_voxel(tonic_events),
     }
+    if compare_with:
+        other = load_fast_module(compare_with)
+        other_est = other.FastEmbedder.from_name("est")
+        other_table = other.FastEmbedder.from_module(est_module)
+        contenders["compared: EST trilinear"] = lambda: other_est(x, y, t, p, height, width)
+        contenders["compared: EST kernel table"] = lambda: other_table(x, y, t, p, height, width)
+    return contenders
 
 
 def main(argv=None) -> int:
@@ -70,12 +93,14 @@ def main(argv=None) -> int:
     parser.add_argument("--slow-repeats", type=int, default=3,
                         help="repeats of the torch module and tonic, which take seconds each")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--compare-with", metavar="FAST_PY",
+                        help="another version of siamevent/representations/fast.py to time alongside")
     args = parser.parse_args(argv)
 
     from siamevent.representations.fast import num_threads
 
     x, y, t, p = synthetic_events(args.events, args.width, args.height, args.seed)
-    contenders = build_contenders(x, y, t, p, args.width, args.height)
+    contenders = build_contenders(x, y, t, p, args.width, args.height, args.compare_with)
     for run in contenders.values():
         run()
     timings: dict[str, list[float]] = {name: [] for name in contenders}
@@ -97,13 +122,23 @@ def main(argv=None) -> int:
           f"fast-path threads {num_threads()}, torch threads {torch.get_num_threads()}, "
           f"load average {load_before:.1f} -> {load_after:.1f}")
     tonic_rate = args.events / statistics.median(timings["tonic ToVoxelGrid (2 bins)"])
-    # CPU seconds (all threads) do not count time spent waiting for a core another process holds
-    print(f"{'representation':32s} {'median ms':>10s} {'M events/s':>11s} {'x tonic':>8s} {'M ev/CPU-s':>11s}")
+    tonic_cpu_rate = args.events / statistics.median(cpu_times["tonic ToVoxelGrid (2 bins)"])
+    # CPU seconds (all threads) do not count time spent waiting for a core another process
+    # holds; "cores" is CPU-s per wall-s, how much of the machine a contender actually got
+    print(f"{'representation':32s} {'median ms':>10s} {'M events/s':>11s} {'x tonic':>8s} "
+          f"{'M ev/CPU-s':>11s} {'x tonic/CPU-s':>14s} {'cores':>6s}")
+    rates = {}
     for name, seconds in timings.items():
         median = statistics.median(seconds)
         rate = args.events / median
         cpu_rate = args.events / statistics.median(cpu_times[name])
-        print(f"{name:32s} {median * 1e3:10.1f} {rate / 1e6:11.1f} {rate / tonic_rate:8.1f} {cpu_rate / 1e6:11.1f}")
+        rates[name] = rate
+        print(f"{name:32s} {median * 1e3:10.1f} {rate / 1e6:11.1f} {rate / tonic_rate:8.1f} "
+              f"{cpu_rate / 1e6:11.1f} {cpu_rate / tonic_cpu_rate:14.1f} {rate / cpu_rate:6.2f}")
+    est_rate = rates["EST fast path (trilinear)"]
+    met = est_rate >= 100e6 and est_rate >= 15 * tonic_rate
+    print(f"issue target (EST fast path >= 100 M events/s wall clock and >= 15x tonic): "
+          f"{'met' if met else 'not met'} ({est_rate / 1e6:.1f} M events/s, {est_rate / tonic_rate:.1f}x tonic)")
     return 0
 
 

@@ -277,3 +277,53 @@ def test_real_recording_fast_path_equals_module(shared_data):
     fast = embed_fast("est", x, y, t, p, height, width)
     np.testing.assert_allclose(fast, expected, rtol=1e-5, atol=1e-5)
     assert embed_fast("count1", x, y, t, p, height, width).sum() == len(x)
+
+
+
+def split_into_chunks(monkeypatch, chunks=4):
+    """Split even test-sized inputs into ``chunks`` chunks, the path large inputs take."""
+    from siamevent.representations import fast
+
+    monkeypatch.setattr(fast, "num_threads", lambda: chunks)
+    monkeypatch.setattr(fast, "MIN_EVENTS_PER_THREAD", 1)
+
+
+
+@pytest.mark.parametrize("order", ["sorted", "shuffled"])
+@pytest.mark.parametrize("name", [*REPRESENTATIONS, "est table", "trained est table"])
+def test_chunked_path_equals_single_chunk(monkeypatch, name, order):
+    x, y, t, p = random_events(20000, seed=11)
+    if order == "shuffled":
+        perm = np.random.default_rng(0).permutation(len(x))
+        x, y, t, p = x[perm], y[perm], t[perm], p[perm]
+    if name.endswith("table"):
+        embedder = FastEmbedder.from_module(perturbed_est() if name.startswith("trained") else EventSpikeTensor())
+    else:
+        embedder = FastEmbedder.from_name(name)
+    # the default window, and one that leaves whole chunks of sorted events outside it
+    windows = [(None, None), (float(t.min()) + 10_000, float(t.min()) + 30_000)]
+    singles = [embedder(x, y, t, p, HEIGHT, WIDTH, *window) for window in windows]
+    split_into_chunks(monkeypatch)
+    # leave stale partials behind: a plane that a chunk writes but did not zero would show
+    embedder(*random_events(20000, seed=12), HEIGHT, WIDTH)
+    for window, single in zip(windows, singles):
+        chunked = embedder(x, y, t, p, HEIGHT, WIDTH, *window, out=np.full_like(single, np.nan))
+        if name.startswith("count"):
+            np.testing.assert_array_equal(chunked, single)
+        else:
+            np.testing.assert_allclose(chunked, single, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("kernel", [None, KernelTable.trilinear(9, 4)])
+def test_time_sorted_chunks_reach_only_their_own_bins(kernel):
+    x, y, t, p = random_events(1000, seed=13)
+    embedder = FastEmbedder("est", 9, kernel)
+    halves = [(float(t[:500].min()), float(t[:500].max())), (float(t[500:].min()), float(t[500:].max()))]
+    reached = embedder._reached_planes(halves, 2, float(t.min()), float(t.max()))
+    # bins 0..8 per polarity; the two halves meet near bin 4, so they share at most two bins
+    assert reached[0, :3].all() and not reached[0, 6:9].any()
+    assert reached[1, 6:9].all() and not reached[1, :3].any()
+    np.testing.assert_array_equal(reached[:, :9], reached[:, 9:])
+    assert (reached[0] & reached[1]).sum() <= 4
+    everywhere = embedder._reached_planes([(float(t.min()), float(t.max()))] * 2, 2, float(t.min()), float(t.max()))
+    assert everywhere.all()

@@ -36,13 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"siamevent {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"siamevent.cli.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"siamevent.cli.{name}":
-                continue  # command not built yet in this checkout
-            raise
-        module.register(subparsers)
+        importlib.import_module(f"siamevent.cli.{name}").register(subparsers)
     return parser
 
 

@@ -3,8 +3,10 @@
 Each embedding runs in one pass over the events. Large inputs are split into
 one chunk per thread: the first chunk accumulates straight into the
 ``(C, H, W)`` output and every other chunk into a private partial of the same
-shape, which a final pass adds in. Small inputs (a tracker's crop) use one
-chunk and touch no memory beyond the output.
+shape. Each chunk zeroes and writes only the planes its time range can reach,
+and a final pass copies or adds just those planes into the output; time-sorted
+chunks share only the bins at their boundary, so that pass is small. Small
+inputs (a tracker's crop) use one chunk and touch no memory beyond the output.
 
 Equality with the modules: the fast paths use the same float64 time
 normalisation, the same float32 kernel arithmetic and float32 accumulation, so
@@ -29,6 +31,8 @@ from siamevent.representations.registry import REPRESENTATIONS
 
 #: below this many events per thread, a second thread costs more than it saves
 MIN_EVENTS_PER_THREAD = 32768
+#: events per batch of the EST kernel: its staging arrays (16 bytes an event) stay in L1
+EST_BATCH = 512
 
 _pool: ThreadPoolExecutor | None = None
 _pool_lock = threading.Lock()
@@ -73,6 +77,17 @@ def _time_range(t, start, stop):
     return low, high
 
 
+@nb.njit(cache=True, nogil=True)
+def _integer_time_range(t, start, stop):
+    # min/max on the integers vectorises, a float conversion per event does not;
+    # converting the extremes afterwards gives the same result since the conversion is monotone
+    low, high = t[start], t[start]
+    for i in range(start, stop):
+        low = min(low, t[i])
+        high = max(high, t[i])
+    return np.float64(low), np.float64(high)
+
+
 def _grid_index(value, size):
     """Pixel index ``floor(value)`` when it lies in ``[0, size)``, else -1 (NaN included)."""
     as_float = float(value)
@@ -108,67 +123,120 @@ def _inverse_span(t0, t1):
 
 
 @nb.njit(cache=True, nogil=True)
-def _est_trilinear(x, y, t, p, start, stop, t0, t1, bins, buffer):
-    _, height, width = buffer.shape
-    slope = np.float32(bins - 1)
-    centres = np.arange(bins).astype(np.float32) / np.float32(bins - 1)
-    inverse_span = _inverse_span(t0, t1)
-    buffer[:] = 0.0
-    for i in range(start, stop):
-        column = _grid_index(x[i], width)
-        row = _grid_index(y[i], height)
-        time64 = np.float64(t[i])
-        if column < 0 or row < 0 or not _in_window(time64, t0, t1):
-            continue
-        time = np.float32((time64 - t0) * inverse_span)
-        # only the two bins around the event have a non-zero trilinear weight
-        first = min(np.int64(time * slope), bins - 2)
-        offset = bins * np.int64(p[i] > 0)
-        for k in range(first, first + 2):
-            weight = np.float32(1.0) - slope * abs(time - centres[k])
-            buffer[offset + k, row, column] += time * max(weight, np.float32(0.0))
+def _normalised_time(time64, t0, inverse_span):
+    return np.float32((time64 - t0) * inverse_span)
 
 
 @nb.njit(cache=True, nogil=True)
-def _est_table(x, y, t, p, start, stop, t0, t1, bins, table, resolution, support_low, support_high, buffer):
+def _trilinear_first_bin(time, slope, bins):
+    """The lower of the two bins whose trilinear weight may be non-zero at ``time``."""
+    return min(np.int64(time * slope), bins - 2)
+
+
+@nb.njit(cache=True, nogil=True)
+def _table_position(time, nodes_per_unit):
+    # offset u = time - k/(B-1) sits at node position (u + 1) * nodes_per_unit, so all
+    # bins share one fractional part and bin k is ``resolution`` nodes left of bin k-1
+    position = (np.float64(time) + 1.0) * nodes_per_unit
+    node = np.int64(position)
+    return node, position - node
+
+
+@nb.njit(cache=True, nogil=True)
+def _table_bins(node, bins, resolution, support_low, support_high):
+    """Bins k whose node ``node - k * resolution`` has a non-zero cell: [first, stop)."""
+    # the cell [j, j + 1] is non-zero when j + 1 >= support_low and j <= support_high
+    first = max(0, -((support_high - node) // resolution))
+    stop = min(bins, (node + 1 - support_low) // resolution + 1)
+    return first, stop
+
+
+@nb.njit(cache=True, nogil=True)
+def _zero_planes(buffer, planes):
+    for channel in range(buffer.shape[0]):
+        if planes[channel]:
+            buffer[channel] = 0.0
+
+
+@nb.njit(cache=True, nogil=True)
+def _est_trilinear(x, y, t, p, start, stop, t0, t1, bins, planes, buffer):
     _, height, width = buffer.shape
+    _zero_planes(buffer, planes)
+    # flat unsigned indices: no negative-index wraparound test per write
+    flat = buffer.reshape(-1)
+    plane = np.uint64(height * width)
+    slope = np.float32(bins - 1)
+    inverse_span = _inverse_span(t0, t1)
+    indices = np.empty(EST_BATCH, np.uint64)
+    lower_values = np.empty(EST_BATCH, np.float32)
+    upper_values = np.empty(EST_BATCH, np.float32)
+    for batch_start in range(start, stop, EST_BATCH):
+        count = min(EST_BATCH, stop - batch_start)
+        # branch-free, so this loop compiles to SIMD; the scatter below cannot
+        for j in range(count):
+            i = batch_start + j
+            column = _grid_index(x[i], width)
+            row = _grid_index(y[i], height)
+            time64 = np.float64(t[i])
+            inside = (column >= 0) & (row >= 0) & _in_window(time64, t0, t1)
+            time = _normalised_time(time64, t0, inverse_span) if inside else np.float32(0.0)
+            # only the two bins around the event have a non-zero trilinear weight; their
+            # centres k / (B-1) are divided out here as the module does, bit for bit
+            first = _trilinear_first_bin(time, slope, bins)
+            lower_weight = np.float32(1.0) - slope * abs(time - np.float32(first) / slope)
+            upper_weight = np.float32(1.0) - slope * abs(time - np.float32(first + 1) / slope)
+            index = np.uint64(first + bins * np.int64(p[i] > 0)) * plane + np.uint64(row * width + column)
+            # a dropped event adds time 0 (so +0.0) to element 0, which leaves every value as it was
+            indices[j] = index if inside else np.uint64(0)
+            lower_values[j] = time * max(lower_weight, np.float32(0.0))
+            upper_values[j] = time * max(upper_weight, np.float32(0.0))
+        for j in range(count):
+            index = indices[j]
+            flat[index] += lower_values[j]
+            flat[index + plane] += upper_values[j]
+
+
+@nb.njit(cache=True, nogil=True)
+def _est_table(x, y, t, p, start, stop, t0, t1, bins, table, resolution, support_low, support_high,
+               planes, buffer):
+    _, height, width = buffer.shape
+    _zero_planes(buffer, planes)
     nodes_per_unit = (bins - 1) * resolution
     inverse_span = _inverse_span(t0, t1)
-    buffer[:] = 0.0
     for i in range(start, stop):
         column = _grid_index(x[i], width)
         row = _grid_index(y[i], height)
         time64 = np.float64(t[i])
         if column < 0 or row < 0 or not _in_window(time64, t0, t1):
             continue
-        time = np.float32((time64 - t0) * inverse_span)
-        # offset u = time - k/(B-1) sits at node position (u + 1) * nodes_per_unit, so all
-        # bins share one fractional part and bin k is ``resolution`` nodes left of bin k-1
-        position = (np.float64(time) + 1.0) * nodes_per_unit
-        node = np.int64(position)
-        frac = position - node
+        time = _normalised_time(time64, t0, inverse_span)
+        node, frac = _table_position(time, nodes_per_unit)
         offset = bins * np.int64(p[i] > 0)
-        for k in range(bins):
+        first, stop_bin = _table_bins(node, bins, resolution, support_low, support_high)
+        for k in range(first, stop_bin):
             j = node - k * resolution
-            if j + 1 < support_low or j > support_high:
-                continue
             value = table[j] + frac * (table[j + 1] - table[j])
             buffer[offset + k, row, column] += time * np.float32(value)
 
 
 @nb.njit(cache=True, nogil=True)
-def _voxel(x, y, t, p, start, stop, t0, t1, bins, buffer):
+def _voxel_scaled(time64, t0, span, bins):
+    # tonic's exact expression, division included, so bin edges round the same way
+    return bins * (time64 - t0) / span if span > 0 else 0.0
+
+
+@nb.njit(cache=True, nogil=True)
+def _voxel(x, y, t, p, start, stop, t0, t1, bins, planes, buffer):
     _, height, width = buffer.shape
+    _zero_planes(buffer, planes)
     span = t1 - t0
-    buffer[:] = 0.0
     for i in range(start, stop):
         column = _grid_index(x[i], width)
         row = _grid_index(y[i], height)
         time64 = np.float64(t[i])
         if column < 0 or row < 0 or not _in_window(time64, t0, t1):
             continue
-        # tonic's exact expression, division included, so bin edges round the same way
-        scaled = bins * (time64 - t0) / span if span > 0 else 0.0
+        scaled = _voxel_scaled(time64, t0, span, bins)
         if scaled >= bins:
             continue
         lower = np.int64(scaled)
@@ -180,9 +248,9 @@ def _voxel(x, y, t, p, start, stop, t0, t1, bins, buffer):
 
 
 @nb.njit(cache=True, nogil=True)
-def _count(x, y, t, p, start, stop, t0, t1, by_polarity, buffer):
+def _count(x, y, t, p, start, stop, t0, t1, by_polarity, planes, buffer):
     _, height, width = buffer.shape
-    buffer[:] = 0.0
+    _zero_planes(buffer, planes)
     for i in range(start, stop):
         column = _grid_index(x[i], width)
         row = _grid_index(y[i], height)
@@ -193,13 +261,53 @@ def _count(x, y, t, p, start, stop, t0, t1, by_polarity, buffer):
 
 
 @nb.njit(cache=True, nogil=True)
-def _add_chunks(out, partials, start, stop):
-    """out.flat[start:stop] += the sum of every partial's same span."""
-    flat_out = out.reshape(-1)
-    for k in range(partials.shape[0]):
-        flat_partial = partials[k].reshape(-1)
-        for i in range(start, stop):
-            flat_out[i] += flat_partial[i]
+def _reached_bins(kind, low, high, t0, t1, bins, resolution, support_low, support_high):
+    """The bins [first, stop) that events with times in [low, high] can write to.
+
+    Uses the kernels' own helpers, so the bounds round exactly as the kernels do;
+    every function involved is monotone in time, so the extremes bound every event.
+    """
+    low, high = max(low, t0), min(high, t1)
+    if not (low <= high):
+        return 0, 0
+    if kind == 0:
+        inverse_span = _inverse_span(t0, t1)
+        slope = np.float32(bins - 1)
+        return (_trilinear_first_bin(_normalised_time(low, t0, inverse_span), slope, bins),
+                _trilinear_first_bin(_normalised_time(high, t0, inverse_span), slope, bins) + 2)
+    if kind == 1:
+        inverse_span = _inverse_span(t0, t1)
+        nodes_per_unit = (bins - 1) * resolution
+        low_node, _ = _table_position(_normalised_time(low, t0, inverse_span), nodes_per_unit)
+        high_node, _ = _table_position(_normalised_time(high, t0, inverse_span), nodes_per_unit)
+        # both ends of a bin's range grow with the node, so the lowest node gives the first bin
+        return (_table_bins(low_node, bins, resolution, support_low, support_high)[0],
+                _table_bins(high_node, bins, resolution, support_low, support_high)[1])
+    span = t1 - t0
+    scaled_low = _voxel_scaled(low, t0, span, bins)
+    scaled_high = min(_voxel_scaled(high, t0, span, bins), np.float64(bins - 1))
+    return min(np.int64(scaled_low), bins - 1), min(np.int64(scaled_high) + 2, bins)
+
+
+@nb.njit(cache=True, nogil=True)
+def _merge_chunks(out, partials, reached, start, stop):
+    """Planes [start, stop) of ``out`` := the sum over chunks of the planes each reached.
+
+    Chunk 0 wrote into ``out``, chunk c > 0 into ``partials[c - 1]``; a plane no chunk
+    reached is zero, one only a later chunk reached is copied rather than added.
+    """
+    for channel in range(start, stop):
+        filled = reached[0, channel]
+        for c in range(1, reached.shape[0]):
+            if not reached[c, channel]:
+                continue
+            if filled:
+                out[channel] += partials[c - 1, channel]
+            else:
+                out[channel] = partials[c - 1, channel]
+                filled = True
+        if not filled:
+            out[channel] = 0.0
 
 
 def _as_field(values, name: str, length: int | None) -> np.ndarray:
@@ -296,11 +404,15 @@ class FastEmbedder:
         y, t, p = (_as_field(v, k, len(x)) for v, k in ((y, "y"), (t, "t"), (p, "p")))
         out = _check_out(out, (self.num_channels, height, width))
         n = len(x)
-        # a second chunk costs a zeroing and an adding pass over a whole output-sized partial
+        # a second chunk may cost a zeroing and an adding pass over a whole output-sized partial
         per_chunk = max(MIN_EVENTS_PER_THREAD, self.num_channels * height * width // 2)
         bounds = _split(n, max(1, min(num_threads(), n // per_chunk)))
-        if n and (t0 is None or t1 is None):
-            ranges = _run_chunks(_time_range, bounds, lambda c, start, stop: (t, start, stop))
+        # the chunks' time ranges give the default window and, with several chunks, the planes
+        # each chunk can reach: time-sorted chunks share only the planes at their boundary
+        ranges = []
+        if n and (t0 is None or t1 is None or len(bounds) > 1):
+            time_range = _integer_time_range if t.dtype.kind in "iu" else _time_range
+            ranges = _run_chunks(time_range, bounds, lambda c, start, stop: (t, start, stop))
             t0 = min(r[0] for r in ranges) if t0 is None else t0
             t1 = max(r[1] for r in ranges) if t1 is None else t1
         t0 = 0.0 if t0 is None else float(t0)
@@ -310,6 +422,7 @@ class FastEmbedder:
         if n == 0:
             out[:] = 0.0
             return out
+        reached = self._reached_planes(ranges, len(bounds), t0, t1)
         # chunk 0 accumulates straight into ``out``; further chunks into private partials
         partials = self._partials_for((len(bounds) - 1, self.num_channels, height, width))
         buffers = [out, *partials]
@@ -323,11 +436,27 @@ class FastEmbedder:
         else:
             kernel, extra = _count, (self.kind == "count2",)
         _run_chunks(kernel, bounds,
-                    lambda c, start, stop: (x, y, t, p, start, stop, t0, t1, *extra, buffers[c]))
+                    lambda c, start, stop: (x, y, t, p, start, stop, t0, t1, *extra, reached[c], buffers[c]))
         if len(partials):
-            _run_chunks(_add_chunks, _split(out.size, len(bounds)),
-                        lambda c, start, stop: (out, partials, start, stop))
+            _run_chunks(_merge_chunks, _split(self.num_channels, len(bounds)),
+                        lambda c, start, stop: (out, partials, reached, start, stop))
         return out
+
+    def _reached_planes(self, ranges, num_chunks: int, t0: float, t1: float) -> np.ndarray:
+        """``reached[c, channel]``: whether chunk c can write that plane, so must zero it first."""
+        reached = np.ones((num_chunks, self.num_channels), dtype=np.bool_)
+        if num_chunks == 1 or self.kind in ("count1", "count2"):
+            return reached
+        kind = 2 if self.kind == "voxel" else (0 if self.kernel is None else 1)
+        resolution, support = (self.kernel.resolution, self._support) if self.kernel is not None else (1, (0, 0))
+        for c, (low, high) in enumerate(ranges):
+            if not (np.isfinite(low) and np.isfinite(high)):
+                continue  # NaN times: keep every plane, the conservative choice
+            first, stop = _reached_bins(kind, low, high, t0, t1, self.bins, resolution, *support)
+            reached[c] = False
+            for offset in range(0, self.num_channels, self.bins):
+                reached[c, offset + first:offset + stop] = True
+        return reached
 
     def _partials_for(self, shape) -> np.ndarray:
         if self._scratch is None or self._scratch.shape != shape:
