@@ -60,7 +60,7 @@ class TrackerConfig(StrictConfig):
     #: threads for torch / onnxruntime; 0 keeps the library default (all cores). On a
     #: machine shared with other busy processes use 1: a parallel region waits for
     #: its slowest thread, and descheduled threads made the fast network's torch
-    #: forward 118 ms on 2 threads against 25 ms on 1 (docs/performance_tracking.md)
+    #: forward 118 ms on 2 threads against 25 ms on 1 (docs/performance.md, "Tracking")
     num_threads: int = 0
 
     def __post_init__(self):
