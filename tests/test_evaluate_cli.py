@@ -71,3 +71,18 @@ def test_evaluate_rejects_unknown_tracker_and_sequence(tmp_path, capsys):
     assert main(["evaluate", "--dataset", str(dataset), "--trackers", "kcf", "--sequences", "zeta",
                  "--out", str(tmp_path / "o"), "--workers", "1"]) == 1
     assert "zeta" in capsys.readouterr().err
+
+
+def test_sequences_without_init_box_are_skipped_with_a_warning(tmp_path):
+    from siamevent.data.sequence import Sequence
+
+    dataset = make_dataset(tmp_path / "data", names=("alpha",))
+    Sequence.create(dataset / "no_gt", moving_square_events(seed=5, steps=10), np.full((10, 4), np.nan),
+                    np.arange(1, 11) * 10_000, {"source": "video without GT"})
+    out = tmp_path / "out"
+    with pytest.warns(UserWarning, match=r"skipping \['no_gt'\]"):
+        rc = main(["evaluate", "--dataset", str(dataset), "--trackers", "kcf", "--out", str(out), "--workers", "1"])
+    assert rc == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["skipped_sequences"] == ["no_gt"] and results["sequences"] == ["alpha"]
+    assert "kcf" in results["trackers"]

@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import os
 import traceback
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -147,13 +148,24 @@ def _run_all(tasks: list[Task], workers: int, progress: bool):
     bar.close()
 
 
-def select_sequences(dataset: Dataset, names: list[str] | None) -> list[Sequence]:
-    if not names:
-        return list(dataset)
-    missing = [n for n in names if n not in dataset.names]
+def select_sequences(dataset: Dataset, names: list[str] | None) -> tuple[list[Sequence], list[str]]:
+    """The sequences to run, and the names of those skipped because their first GT row is NaN.
+
+    A sequence without an init box (e.g. a video simulated without ground truth,
+    whose rows are all NaN) cannot be tracked or scored; it is skipped with a
+    warning rather than failing every tracker.
+    """
+    missing = [n for n in names or [] if n not in dataset.names]
     if missing:
         raise SiamEventError(f"{dataset.path}: --sequences names {missing} not found; it holds {dataset.names}")
-    return [dataset[n] for n in names]
+    candidates = [dataset[n] for n in names] if names else list(dataset)
+    chosen = [seq for seq in candidates if np.all(np.isfinite(seq.groundtruth[0]))]
+    skipped = [seq.name for seq in candidates if seq not in chosen]
+    if skipped:
+        warnings.warn(f"{dataset.path}: skipping {skipped}: their first GT row is NaN (no init box)", stacklevel=2)
+    if not chosen:
+        raise SiamEventError(f"{dataset.path}: no sequence has an init box (every first GT row is NaN)")
+    return chosen, skipped
 
 
 def _write_outcome(out_dir: Path, outcome: TaskOutcome) -> None:
@@ -187,7 +199,7 @@ def run_experiment(
 
     out_dir = Path(out_dir)
     dataset = Dataset(dataset_dir)
-    chosen = select_sequences(dataset, sequences)
+    chosen, skipped = select_sequences(dataset, sequences)
     tracker_options = tracker_options or {}
     tasks = [Task(name, dict(tracker_options.get(name, {})), str(seq.path), streaming)
              for name in tracker_names for seq in chosen]
@@ -231,6 +243,7 @@ def run_experiment(
     payload = result.to_dict()
     payload["dataset"] = str(Path(dataset_dir).resolve())
     payload["sequences"] = [s.name for s in chosen]
+    payload["skipped_sequences"] = skipped
     if streaming is not None:
         payload["streaming_options"] = {"speed_factor": streaming.speed_factor, "min_step_us": streaming.min_step_us}
     atomic_write_text(out_dir / "results.json", json.dumps(payload, indent=2, allow_nan=True) + "\n")
