@@ -221,7 +221,11 @@ def _paper() -> ExperimentConfig:
 def _fast() -> ExperimentConfig:
     return ExperimentConfig(
         name="fast",
-        model=ModelConfig(exemplar_size=111, instance_size=223, width_mult=0.25),
+        # SiamFC's 0.001 response scale suits 256 x 6 x 6 template features; a quarter-width
+        # net with 111 px templates correlates 64 x 4 x 4, ~9x fewer terms, so the scale
+        # grows by that factor to start from the same logit range (0.001 left it training
+        # from near-zero responses: docs/training.md).
+        model=ModelConfig(exemplar_size=111, instance_size=223, width_mult=0.25, head_scale=0.01),
         train=TrainConfig(epochs=20, epoch_size=1000, batch_size=8, lr_initial=1e-2, lr_final=1e-4),
     )
 
