@@ -13,7 +13,7 @@ from siamevent.data.sequence import Sequence, read_boxes, write_timestamps_us
 from siamevent.events.io import write_events
 from siamevent.models import SiamEventNet
 from siamevent.tracking import pretrained
-from siamevent.tracking import siamevent_tracker
+from siamevent.tracking import runner
 from siamevent.training.checkpoint import save_checkpoint
 from siamevent.training.config import ExperimentConfig
 from test_tracker import SMALL_MODEL, moving_square
@@ -129,7 +129,7 @@ def test_export_onnx(workdir, tmp_path, capsys):
 
 
 def test_demo_writes_video_boxes_and_score(workdir, tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(siamevent_tracker, "DEMO_DURATION_US", 200_000)
+    monkeypatch.setattr(runner, "DEMO_DURATION_US", 200_000)
     monkeypatch.chdir(tmp_path)
     assert main(["demo", "--weights", str(workdir["weights"])]) == 0
     printed = capsys.readouterr().out

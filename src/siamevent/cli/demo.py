@@ -23,7 +23,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from siamevent.tracking.siamevent_tracker import run_demo
+    from siamevent.tracking.runner import run_demo
 
     summary = run_demo(args.out, config=args.config, weights=args.weights, seed=args.seed)
     print(f"{summary['frames']} frames in {summary['seconds']:.3f} s ({summary['fps']} fps)")

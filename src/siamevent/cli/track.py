@@ -52,7 +52,8 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import json
 
-    from siamevent.tracking.siamevent_tracker import SiamEventTracker, track_input
+    from siamevent.tracking.runner import track_input
+    from siamevent.tracking.siamevent_tracker import SiamEventTracker
 
     tracker = SiamEventTracker.from_pretrained(args.config, args.weights, backend=args.backend,
                                                num_threads=args.threads)
