@@ -18,14 +18,15 @@ def register(subparsers) -> None:
     parser.add_argument("--out", default="siamevent-demo", metavar="DIR", help="output folder (default ./siamevent-demo)")
     parser.add_argument("--config", default="fast", choices=("fast", "paper"), help="tracker preset (default fast)")
     parser.add_argument("--weights", default=None, metavar="PATH", help="checkpoint (default: the shipped weights)")
-    parser.add_argument("--seed", type=int, default=7, help="scene seed (default 7)")
+    parser.add_argument("--seed", type=int, default=None, help="scene seed (default 8, a typical scene)")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from siamevent.tracking.runner import run_demo
 
-    summary = run_demo(args.out, config=args.config, weights=args.weights, seed=args.seed)
+    options = {} if args.seed is None else {"seed": args.seed}
+    summary = run_demo(args.out, config=args.config, weights=args.weights, **options)
     print(f"{summary['frames']} frames in {summary['seconds']:.3f} s ({summary['fps']} fps)")
     print(f"success score {summary['success']:.3f}")
     print(f"boxes: {summary['out']}")

@@ -17,6 +17,9 @@ from siamevent.tracking.siamevent_tracker import SiamEventTracker
 
 #: length of the demo scene: 100 GT rows at the generator's 50 Hz
 DEMO_DURATION_US = 2_000_000
+#: a typical scene, not the best: of seeds 0-10 the shipped fast weights score 0.03-0.70
+#: (mean 0.39), and seed 8's 0.486 is the closest to their held-out mean of 0.468 (docs/tracking.md)
+DEMO_SEED = 8
 
 
 def track_input(
@@ -100,7 +103,7 @@ def track_input(
 
 
 def run_demo(out_dir: str | os.PathLike = "siamevent-demo", *, config: str = "fast",
-             weights: str | os.PathLike | None = None, seed: int = 7) -> dict:
+             weights: str | os.PathLike | None = None, seed: int = DEMO_SEED) -> dict:
     """Generate one procedural scene, track it with the shipped weights, write the video and boxes.
 
     Writes ``<out_dir>/sequence/`` (the scene), ``boxes.txt`` and ``demo.mp4``
