@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from siamevent.evaluation.experiment import run_experiment
+from siamevent.evaluation.experiment import score_siamevent_variant
 from siamevent.evaluation.report import overall_table
 from siamevent.io_utils import atomic_write_text
 
@@ -32,13 +32,10 @@ def main() -> int:
         if not weights.is_file():
             print(f"{label}: no checkpoint at {weights}; row skipped", file=sys.stderr)
             continue
-        result = run_experiment(args.dataset, ["siamevent"], args.out / key, workers=args.workers,
-                                tracker_options={"siamevent": {"weights": str(weights)}},
-                                progress=sys.stderr.isatty(),
-                                on_failure=lambda t, msg: print(f"{label} failed: {msg}", file=sys.stderr))
-        if "siamevent" in result.trackers:
-            rows[label] = result.trackers["siamevent"].overall.scores()
-            fps[label] = result.total_fps["siamevent"]
+        scored = score_siamevent_variant(args.dataset, args.out / key, {"weights": str(weights)}, label,
+                                         workers=args.workers)
+        if scored is not None:
+            rows[label], fps[label] = scored
     table = overall_table(rows, fps)
     print(table)
     atomic_write_text(args.out / "table3.md", "# Table III: embedding ablation\n\n" + table + "\n")

@@ -9,7 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from siamevent.evaluation.experiment import run_experiment
+from siamevent.evaluation.experiment import score_siamevent_variant
 from siamevent.evaluation.report import overall_table
 from siamevent.io_utils import atomic_write_text
 
@@ -30,12 +30,10 @@ def main() -> int:
         options = {"config": args.config, **overrides}
         if args.weights:
             options["weights"] = args.weights
-        result = run_experiment(args.dataset, ["siamevent"], args.out / f"variant{k}", workers=args.workers,
-                                tracker_options={"siamevent": options}, progress=sys.stderr.isatty(),
-                                on_failure=lambda t, msg: print(f"{label} failed: {msg}", file=sys.stderr))
-        if "siamevent" in result.trackers:
-            rows[label] = result.trackers["siamevent"].overall.scores()
-            fps[label] = result.total_fps["siamevent"]
+        scored = score_siamevent_variant(args.dataset, args.out / f"variant{k}", options, label,
+                                         workers=args.workers)
+        if scored is not None:
+            rows[label], fps[label] = scored
     table = overall_table(rows, fps)
     print(table)
     atomic_write_text(args.out / "table4.md", "# Table IV: edge initialisation and edge detector\n\n" + table + "\n")

@@ -252,3 +252,20 @@ def run_experiment(
         save_success_plot({n: s.overall for n, s in ordered.items()}, out_dir / "success_plot.png")
         save_precision_plot({n: s.overall for n, s in ordered.items()}, out_dir / "precision_plot.png")
     return result
+
+
+def score_siamevent_variant(dataset_dir, out_dir, options: dict, label: str, *, workers: int = 2):
+    """Run the ``siamevent`` tracker with ``options`` (weights, ablation switches) on a dataset.
+
+    Returns ``(Scores, fps)`` of the overall result, or None when the tracker failed
+    (the failure is printed once on stderr, prefixed by ``label``). The ablation
+    scripts (Tables III and IV) are one call of this per row.
+    """
+    import sys
+
+    result = run_experiment(dataset_dir, ["siamevent"], out_dir, workers=workers,
+                            tracker_options={"siamevent": options}, progress=sys.stderr.isatty(),
+                            on_failure=lambda tracker, msg: print(f"{label} failed: {msg}", file=sys.stderr))
+    if "siamevent" not in result.trackers:
+        return None
+    return result.trackers["siamevent"].overall.scores(), result.total_fps["siamevent"]
