@@ -16,7 +16,6 @@ line and left out of the scores; the other trackers still run.
 from __future__ import annotations
 
 import json
-import os
 import traceback
 import warnings
 from dataclasses import dataclass, field
@@ -95,13 +94,31 @@ class ExperimentResult:
         return out
 
 
-def _limit_threads() -> None:
-    os.environ["OMP_NUM_THREADS"] = "1"
-    os.environ["MKL_NUM_THREADS"] = "1"
-    os.environ["NUMBA_NUM_THREADS"] = "1"
+def _thread_counts() -> tuple[int, int, int]:
     import cv2
+    import numba
+    import torch
 
-    cv2.setNumThreads(1)
+    return cv2.getNumThreads(), numba.get_num_threads(), torch.get_num_threads()
+
+
+def _set_thread_counts(counts: tuple[int, int, int]) -> None:
+    import cv2
+    import numba
+    import torch
+
+    cv2.setNumThreads(counts[0])
+    numba.set_num_threads(counts[1])
+    torch.set_num_threads(counts[2])
+
+
+def _limit_threads() -> None:
+    """One thread per library, so parallel workers do not oversubscribe the cores.
+
+    Runtime setters only: changing ``NUMBA_NUM_THREADS`` in ``os.environ`` after numba
+    has started its threads makes its next compilation raise.
+    """
+    _set_thread_counts((1, 1, 1))
 
 
 def run_task(task: Task) -> TaskOutcome:
@@ -133,10 +150,14 @@ def _run_all(tasks: list[Task], workers: int, progress: bool):
 
     bar = tqdm(total=len(tasks), desc="evaluate", unit="run", disable=not progress)
     if workers <= 1:
+        saved = _thread_counts()
         _limit_threads()
-        for task in tasks:
-            yield run_task(task)
-            bar.update()
+        try:
+            for task in tasks:
+                yield run_task(task)
+                bar.update()
+        finally:
+            _set_thread_counts(saved)
     else:
         import multiprocessing
 

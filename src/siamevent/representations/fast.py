@@ -39,8 +39,9 @@ _pool_lock = threading.Lock()
 
 
 def num_threads() -> int:
-    """Threads the fast paths use: numba's setting, so ``NUMBA_NUM_THREADS`` governs both."""
-    return max(1, int(nb.config.NUMBA_NUM_THREADS))
+    """Threads the fast paths use: numba's current setting (``numba.set_num_threads``,
+    capped by ``NUMBA_NUM_THREADS``), so one knob governs both."""
+    return max(1, int(nb.get_num_threads()))
 
 
 def _run_chunks(function, bounds, args_for):
