@@ -28,6 +28,17 @@ class TrackResult:
     compute_s: np.ndarray  # (N,) wall time of each init/update call
     info: dict = field(default_factory=dict)
 
+    @classmethod
+    def from_rows(cls, rows, **info) -> "TrackResult":
+        """Pack ``EventTracker.track``'s ``(t_us, box, compute_s)`` rows."""
+        rows = list(rows)
+        return cls(
+            boxes=np.array([r[1] for r in rows], dtype=np.float64),
+            timestamps_us=np.array([r[0] for r in rows], dtype=np.int64),
+            compute_s=np.array([r[2] for r in rows], dtype=np.float64),
+            info=info,
+        )
+
     @property
     def fps(self) -> float:
         total = float(self.compute_s[1:].sum()) if len(self.compute_s) > 1 else 0.0
@@ -98,12 +109,7 @@ class EventTracker(Tracker):
     def track_sequence(self, sequence, init_box=None, timestamps_us=None) -> TrackResult:
         ts = sequence.timestamps_us if timestamps_us is None else check_timestamps(timestamps_us)
         box = sequence.init_box if init_box is None else init_box
-        rows = list(self.track(sequence.events(), box, ts))
-        return TrackResult(
-            boxes=np.array([r[1] for r in rows], dtype=np.float64),
-            timestamps_us=np.array([r[0] for r in rows], dtype=np.int64),
-            compute_s=np.array([r[2] for r in rows], dtype=np.float64),
-        )
+        return TrackResult.from_rows(self.track(sequence.events(), box, ts))
 
 
 class FrameTracker(Tracker):

@@ -269,10 +269,5 @@ class SiamEventTracker(EventTracker):
 
     def collect(self, rows, **info) -> TrackResult:
         """Run :meth:`track`'s iterator ``rows`` to the end into a :class:`TrackResult`."""
-        rows = list(rows)
-        return TrackResult(
-            boxes=np.array([r[1] for r in rows], dtype=np.float64),
-            timestamps_us=np.array([r[0] for r in rows], dtype=np.int64),
-            compute_s=np.array([r[2] for r in rows], dtype=np.float64),
-            info={**info, "updates": self.num_updates, "skipped": self.num_skipped},
-        )
+        rows = list(rows)  # the update counters are final only once the iterator is spent
+        return TrackResult.from_rows(rows, **info, updates=self.num_updates, skipped=self.num_skipped)
