@@ -307,6 +307,28 @@ def test_resume_refuses_a_changed_config_and_a_fresh_run_refuses_an_old_dir(data
         train(config.replace(train=config.train.replace(batch_size=1)), tmp_path, resume=True, progress=False)
 
 
+def test_init_weights_fine_tunes_from_a_checkpoint_and_rejects_another_model(dataset_dir, saved_checkpoint,
+                                                                              tmp_path):
+    from siamevent.training.trainer import train
+
+    path, net, config = saved_checkpoint
+    # a vanishing learning rate: one step leaves the conv weights where the checkpoint put them
+    config = tiny_config(dataset_dir, epochs=1, epoch_size=2, lr_initial=1e-12, lr_final=1e-12)
+    train(config.replace(train=config.train.replace(init_weights=str(path))), tmp_path / "tuned", progress=False)
+    train(config, tmp_path / "fresh", progress=False)
+    start = net.state_dict()["backbone.conv1.0.weight"]
+    tuned, tuned_config = load_model(tmp_path / "tuned" / "model.pt")
+    fresh, _ = load_model(tmp_path / "fresh" / "model.pt")
+    torch.testing.assert_close(tuned.state_dict()["backbone.conv1.0.weight"], start)
+    assert not torch.allclose(fresh.state_dict()["backbone.conv1.0.weight"], start)
+    assert tuned_config.train.init_weights == str(path)  # the provenance stays in the run's config
+
+    other = config.replace(model=config.model.replace(width_mult=0.5),
+                           train=config.train.replace(init_weights=str(path)))
+    with pytest.raises(CheckpointError, match="width_mult: checkpoint 0.25 vs expected 0.5"):
+        train(other, tmp_path / "other", progress=False)
+
+
 def test_cli_train_frames_baseline(dataset_dir, tmp_path, capsys):
     from siamevent.cli import main
 

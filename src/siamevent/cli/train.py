@@ -16,6 +16,9 @@ def register(subparsers) -> None:
                                           "default with --resume: OUT/config.json")
     parser.add_argument("--out", required=True, help="run directory (checkpoints, config.json, train_log.jsonl)")
     parser.add_argument("--data", help="dataset directory of sequence dirs (default: procedural scenes)")
+    parser.add_argument("--init-weights", metavar="CHECKPOINT",
+                        help="fine-tune: start from this checkpoint's weights (e.g. the shipped "
+                             "siamevent/weights/fast/model.pt); the model configs must match")
     parser.add_argument("--resume", action="store_true", help="continue exactly from OUT/last.pt")
     parser.add_argument("--epochs", type=int, help="override train.epochs")
     parser.add_argument("--epoch-size", type=int, help="override train.epoch_size (pairs per epoch)")
@@ -48,6 +51,8 @@ def build_config(args: argparse.Namespace):
         config = config.with_overrides(overrides)
     if args.data:
         config = config.replace(train=config.train.replace(source="dataset", data_dir=str(args.data)))
+    if args.init_weights:
+        config = config.replace(train=config.train.replace(init_weights=str(args.init_weights)))
     return config
 
 

@@ -157,6 +157,8 @@ class TrainConfig(StrictConfig):
     #: "generator" renders procedural scenes on the fly; "dataset" reads sequence dirs (--data)
     source: Literal["generator", "dataset"] = "generator"
     data_dir: str | None = None
+    #: start from the weights of this checkpoint (fine-tuning); its model config must match
+    init_weights: str | None = None
     scene: SceneSettings = dataclasses.field(default_factory=SceneSettings)
     pairs: PairConfig = dataclasses.field(default_factory=PairConfig)
     checkpoint_every_steps: int = 200

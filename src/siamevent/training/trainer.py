@@ -27,7 +27,7 @@ from torch import nn
 
 from siamevent.errors import CheckpointError, ConfigError
 from siamevent.io_utils import atomic_write_text
-from siamevent.training.checkpoint import load_weights, read_checkpoint, save_checkpoint
+from siamevent.training.checkpoint import config_differences, load_weights, read_checkpoint, save_checkpoint
 from siamevent.training.config import ExperimentConfig
 from siamevent.training.distributed import (
     DistributedContext,
@@ -108,6 +108,15 @@ def _check_resumable(stored: ExperimentConfig, current: ExperimentConfig, path: 
         )
 
 
+def _load_initial_weights(net: nn.Module, config: ExperimentConfig, path: str) -> None:
+    """Fine-tuning start: the network weights of checkpoint ``path``, whose model config must match."""
+    payload = read_checkpoint(path)
+    differences = config_differences(payload["config"].model, config.model)
+    if differences:
+        raise CheckpointError(f"{path}: cannot initialise from it, model config differs: " + "; ".join(differences))
+    load_weights(net, payload["model"], str(path))
+
+
 def _truncate_log(path: Path, last_step: int) -> None:
     """Drop log lines written after the checkpoint a resumed run restarts from."""
     if not path.is_file():
@@ -173,9 +182,12 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
                 f"{out_dir}: already holds a training run ({RESUME_FILE}); pass --resume to continue it "
                 "or choose a new --out directory"
             )
-        elif context.is_main:
-            out_dir.mkdir(parents=True, exist_ok=True)
-            (out_dir / LOG_FILE).write_text("")
+        else:
+            if train_cfg.init_weights:
+                _load_initial_weights(net, config, train_cfg.init_weights)
+            if context.is_main:
+                out_dir.mkdir(parents=True, exist_ok=True)
+                (out_dir / LOG_FILE).write_text("")
         if context.is_main:
             config.save(out_dir / "config.json")
         barrier(context)
