@@ -21,14 +21,18 @@ when present, otherwise random (speed does not depend on values).
 from __future__ import annotations
 
 import argparse
-import time
 
 import numba
-import numpy as np
 import torch
 
 from siamevent.data.generator import SceneConfig, generate_scene
 from siamevent.errors import CheckpointError
+from siamevent.evaluation.speed import (
+    WARMUP_UPDATES,
+    record_search_tensors,
+    timed_calls,
+    timed_updates,
+)
 from siamevent.models import SiamEventNet
 from siamevent.tracking.config import tracker_preset
 from siamevent.tracking.pretrained import load_pretrained
@@ -36,7 +40,6 @@ from siamevent.tracking.siamevent_tracker import SiamEventTracker
 from siamevent.training.config import preset
 
 SCENE_SEED = 3
-WARMUP_UPDATES = 3
 
 
 def network(config: str):
@@ -47,51 +50,6 @@ def network(config: str):
         torch.manual_seed(0)
         model_config = preset(config).model
         return SiamEventNet(model_config).eval(), model_config, "random"
-
-
-class Recorder:
-    """Keeps each update's search tensors and state so they can be replayed without embedding."""
-
-    def __init__(self, tracker: SiamEventTracker):
-        self.calls = []
-        original = tracker.search_tensors
-
-        def recording(events, search_size, t0, t1):
-            tensors = original(events, search_size, t0, t1)
-            self.calls.append((tensors, tracker._center, tracker._size, search_size, tracker._sensor))
-            return tensors
-
-        tracker.search_tensors = recording
-
-
-def timed_updates(tracker: SiamEventTracker, stream, box, timestamps):
-    """Init, then every update (window slicing included); (wall, cpu) seconds of the timed ones."""
-    tracker.init(tracker.init_events(stream, int(timestamps[0])), box, int(timestamps[0]))
-    wall, cpu = [], []
-    for k, (t_prev, t_now) in enumerate(zip(timestamps[:-1], timestamps[1:])):
-        w0, c0 = time.perf_counter(), time.process_time()
-        tracker.update(tracker.window(stream, int(t_prev), int(t_now)), int(t_now))
-        if k >= WARMUP_UPDATES:
-            wall.append(time.perf_counter() - w0)
-            cpu.append(time.process_time() - c0)
-    return np.array(wall), np.array(cpu)
-
-
-def timed_calls(function, calls):
-    wall, cpu = [], []
-    for k, args in enumerate(calls):
-        w0, c0 = time.perf_counter(), time.process_time()
-        function(*args)
-        if k >= WARMUP_UPDATES:
-            wall.append(time.perf_counter() - w0)
-            cpu.append(time.process_time() - c0)
-    return np.array(wall), np.array(cpu)
-
-
-def row(label: str, timing, extra: str = "") -> str:
-    wall, cpu = timing
-    return (f"  {label:<30} {len(wall) / wall.sum():7.1f} fps  med {1000 * np.median(wall):7.2f} ms  "
-            f"cpu {1000 * cpu.mean():7.2f} ms/update {extra}")
 
 
 def main() -> None:
@@ -118,19 +76,18 @@ def main() -> None:
             with_edges = SiamEventTracker(net, model_config, tracker_preset(config, **options))
             edge_timing = timed_updates(with_edges, stream, box, timestamps)
             tracker = SiamEventTracker(net, model_config, tracker_preset(config, edge_detector=False, **options))
-            recorder = Recorder(tracker)
+            calls = record_search_tensors(tracker)
             pipeline = timed_updates(tracker, stream, box, timestamps)
-            embedded = timed_calls(tracker.locator.locate, recorder.calls)
-            bare = timed_calls(tracker.locator.responses, [(c[0],) for c in recorder.calls])
-            print(row("pipeline, edge detector on", edge_timing,
-                      f"({with_edges.num_skipped} of {with_edges.num_updates} skipped)"))
-            print(row("pipeline, edge detector off", pipeline))
-            print(row("embedded input only", embedded))
-            print(row("bare forward", bare))
-            print(f"  ratio pipeline / bare forward: wall {pipeline[0].mean() / bare[0].mean():.3f} "
-                  f"(medians {np.median(pipeline[0]) / np.median(bare[0]):.3f}), "
-                  f"cpu {pipeline[1].mean() / bare[1].mean():.3f}")
-
+            embedded = timed_calls(tracker.locator.locate, calls)
+            bare = timed_calls(tracker.locator.responses, [(c[0],) for c in calls])
+            print(edge_timing.row("pipeline, edge detector on",
+                                  f"({with_edges.num_skipped} of {with_edges.num_updates} skipped)"))
+            print(pipeline.row("pipeline, edge detector off"))
+            print(embedded.row("embedded input only"))
+            print(bare.row("bare forward"))
+            print(f"  ratio pipeline / bare forward: wall {pipeline.wall_s.mean() / bare.wall_s.mean():.3f} "
+                  f"(medians {pipeline.median_ms / bare.median_ms:.3f}), "
+                  f"cpu {pipeline.cpu_s.mean() / bare.cpu_s.mean():.3f}")
 
 if __name__ == "__main__":
     main()

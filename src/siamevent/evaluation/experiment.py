@@ -29,6 +29,7 @@ from siamevent.evaluation.metrics import Curves, mean_curves, sequence_curves
 from siamevent.evaluation.registry import make_tracker
 from siamevent.evaluation.streaming import StreamingOptions, stream_track
 from siamevent.io_utils import atomic_write_text
+from siamevent.threads import one_thread, use_one_thread
 
 
 @dataclass(frozen=True)
@@ -94,33 +95,6 @@ class ExperimentResult:
         return out
 
 
-def _thread_counts() -> tuple[int, int, int]:
-    import cv2
-    import numba
-    import torch
-
-    return cv2.getNumThreads(), numba.get_num_threads(), torch.get_num_threads()
-
-
-def _set_thread_counts(counts: tuple[int, int, int]) -> None:
-    import cv2
-    import numba
-    import torch
-
-    cv2.setNumThreads(counts[0])
-    numba.set_num_threads(counts[1])
-    torch.set_num_threads(counts[2])
-
-
-def _limit_threads() -> None:
-    """One thread per library, so parallel workers do not oversubscribe the cores.
-
-    Runtime setters only: changing ``NUMBA_NUM_THREADS`` in ``os.environ`` after numba
-    has started its threads makes its next compilation raise.
-    """
-    _set_thread_counts((1, 1, 1))
-
-
 def run_task(task: Task) -> TaskOutcome:
     """Build the tracker fresh, track one sequence (offline, then streaming), never raise."""
     sequence_name = Path(task.sequence_dir).name
@@ -150,19 +124,15 @@ def _run_all(tasks: list[Task], workers: int, progress: bool):
 
     bar = tqdm(total=len(tasks), desc="evaluate", unit="run", disable=not progress)
     if workers <= 1:
-        saved = _thread_counts()
-        _limit_threads()
-        try:
+        with one_thread():
             for task in tasks:
                 yield run_task(task)
                 bar.update()
-        finally:
-            _set_thread_counts(saved)
     else:
         import multiprocessing
 
         context = multiprocessing.get_context("spawn")
-        with context.Pool(workers, initializer=_limit_threads) as pool:
+        with context.Pool(workers, initializer=use_one_thread) as pool:
             for outcome in pool.imap_unordered(run_task, tasks):
                 yield outcome
                 bar.update()

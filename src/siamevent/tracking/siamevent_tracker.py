@@ -122,6 +122,14 @@ class SiamEventTracker(EventTracker):
         start = max(end - cfg.window_event_count, 0)
         return EventStream(stream.events[start:end], stream.width, stream.height)
 
+    def update_steps(self, t_prev: int, t_now: int) -> list[tuple[int, int]]:
+        interval = self.config.max_update_interval_us
+        if interval <= 0 or t_now - t_prev <= interval:
+            return [(t_prev, t_now)]
+        count = -(-(t_now - t_prev) // interval)
+        edges = [t_prev + (t_now - t_prev) * k // count for k in range(count + 1)]
+        return list(zip(edges[:-1], edges[1:]))
+
     def init_events(self, stream: EventStream, t_us: int) -> EventStream:
         return stream.slice_time_right_closed(t_us - self.config.template_window_us, t_us)
 
@@ -232,10 +240,7 @@ class SiamEventTracker(EventTracker):
         else:
             self.init(template_events, init_box, int(ts[0]), time_window=template_window)
         yield int(ts[0]), self.box, time.perf_counter() - start
-        for t_prev, t_now in zip(ts[:-1], ts[1:]):
-            start = time.perf_counter()
-            box = self.update(self.window(stream, int(t_prev), int(t_now)), int(t_now))
-            yield int(t_now), box, time.perf_counter() - start
+        yield from self.follow(stream, ts)
 
     def edge_init_template(self, sequence, box, t_us: int):
         """``(events, window)`` of the target edge initialisation of the sequence's frame at ``t_us``,
