@@ -93,3 +93,13 @@ def test_slice_time_matches_mask(times, t0, t1):
     assert np.array_equal(got, t[(t >= t0) & (t < t1)])
     got_rc = s.slice_time_right_closed(t0, t1).t
     assert np.array_equal(got_rc, t[(t > t0) & (t <= t1)])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 50), min_size=0, max_size=100), st.integers(-5, 55))
+def test_search_time_equals_numpy_searchsorted_on_both_sides(times, value):
+    t = np.sort(np.array(times, dtype=np.int64))
+    n = len(t)
+    s = EventStream.from_arrays(np.zeros(n, int), np.zeros(n, int), t, np.ones(n, int), 1, 1)
+    for side in ("left", "right"):
+        assert s.search_time(value, side) == int(np.searchsorted(t, value, side))

@@ -133,9 +133,8 @@ def _time_slice(stream: EventStream, t0: int | None, t1: int | None) -> np.ndarr
     events = stream.events
     if t0 is None and t1 is None:
         return events
-    ts = events["t"]
-    i0 = 0 if t0 is None else int(np.searchsorted(ts, t0, "left"))
-    i1 = len(ts) if t1 is None else int(np.searchsorted(ts, t1, "right"))
+    i0 = 0 if t0 is None else stream.search_time(t0, "left")
+    i1 = len(events) if t1 is None else stream.search_time(t1, "right")
     return events[i0:i1]
 
 

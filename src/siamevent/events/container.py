@@ -13,6 +13,7 @@ tonic interop functions at the bottom of this module.
 
 from __future__ import annotations
 
+import bisect
 import os
 import warnings
 from collections.abc import Iterable, Iterator
@@ -223,10 +224,19 @@ class EventStream:
         return EventStream(events, self.width, self.height)
 
     # ------------------------------------------------------------ operations
+    def search_time(self, t_us: int, side: str = "left") -> int:
+        """``np.searchsorted(self.t, t_us, side)`` without its copy of the time column.
+
+        ``self.t`` is a strided view into the structured array, and numpy's
+        searchsorted copies a non-contiguous array first: 86 ms on a 13 M-event
+        stream, against microseconds for this bisection, once per tracker update.
+        """
+        find = bisect.bisect_left if side == "left" else bisect.bisect_right
+        return find(self.events["t"], int(t_us))
+
     def index_range(self, t0: int, t1: int) -> tuple[int, int]:
         """Indices [i0, i1) of events with t0 <= t < t1, by binary search."""
-        ts = self.events["t"]
-        return int(np.searchsorted(ts, t0, "left")), int(np.searchsorted(ts, t1, "left"))
+        return self.search_time(t0, "left"), self.search_time(t1, "left")
 
     def slice_time(self, t0: int, t1: int) -> "EventStream":
         """Events with ``t0 <= t < t1`` (a view, no copy)."""
@@ -235,9 +245,7 @@ class EventStream:
 
     def slice_time_right_closed(self, t0: int, t1: int) -> "EventStream":
         """Events with ``t0 < t <= t1``: the tracker's update window (t_{k-1}, t_k]."""
-        ts = self.events["t"]
-        i0, i1 = int(np.searchsorted(ts, t0, "right")), int(np.searchsorted(ts, t1, "right"))
-        return self._with(self.events[i0:i1])
+        return self._with(self.events[self.search_time(t0, "right"):self.search_time(t1, "right")])
 
     def crop(self, x0: int, y0: int, x1: int, y1: int, *, shift: bool = False) -> "EventStream":
         """Events with ``x0 <= x < x1`` and ``y0 <= y < y1``.

@@ -118,7 +118,7 @@ class SiamEventTracker(EventTracker):
             return stream.slice_time_right_closed(t_prev, t_now)
         if cfg.window_mode == "duration":
             return stream.slice_time_right_closed(t_now - cfg.window_duration_us, t_now)
-        end = int(np.searchsorted(stream.t, t_now, "right"))
+        end = stream.search_time(t_now, "right")
         start = max(end - cfg.window_event_count, 0)
         return EventStream(stream.events[start:end], stream.width, stream.height)
 
