@@ -100,6 +100,10 @@ class SceneSettings(StrictConfig):
     gt_rate_hz: float = 50.0
     #: consecutive pairs drawn from one generated scene (a batch of 8 then spans 2 scenes)
     pairs_per_scene: int = 4
+    #: target side range (geometric mean of w and h, pixels), as ``SceneConfig.target_size_range``
+    target_size_range: tuple[float, float] = (24.0, 64.0)
+    #: share of scenes with a moving camera, as ``SceneConfig.camera_motion_prob``
+    camera_motion_prob: float = 0.4
 
     def __post_init__(self) -> None:
         if self.pairs_per_scene < 1:

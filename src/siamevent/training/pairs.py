@@ -89,6 +89,7 @@ class GeneratorSource:
         self.scene_config = SceneConfig(
             width=settings.width, height=settings.height, duration_us=settings.duration_us,
             render_fps=settings.render_fps, gt_rate_hz=settings.gt_rate_hz,
+            target_size_range=settings.target_size_range, camera_motion_prob=settings.camera_motion_prob,
             keep_frames=needs_frames, blur_ns=(),
         )
         self.pairs_per_scene = settings.pairs_per_scene
