@@ -90,8 +90,6 @@ def test_presets_hold_the_paper_constants():
 
 
 def test_config_rejects_unknown_keys_and_bad_values():
-    with pytest.raises(ConfigError, match="max_update_interval_us"):
-        TrackerConfig(max_update_interval_us=-1)
     with pytest.raises(ConfigError, match="unknown key"):
         TrackerConfig.from_dict({"num_scale": 3})
     with pytest.raises(ConfigError, match="window_mode"):
@@ -259,17 +257,6 @@ def test_track_yields_one_finite_box_per_timestamp(square):
     out = np.array([r[1] for r in rows])
     assert np.all(np.isfinite(out))
     assert all(r[2] >= 0 for r in rows)
-
-
-def test_intermediate_updates_split_long_gaps_evenly(square):
-    stream, boxes, ts = square
-    assert make_tracker().update_steps(0, 100_000) == [(0, 100_000)]
-    tracker = make_tracker(max_update_interval_us=7_000)
-    assert tracker.update_steps(0, 20_000) == [(0, 6_666), (6_666, 13_333), (13_333, 20_000)]
-    assert tracker.update_steps(0, 7_000) == [(0, 7_000)]
-    rows = list(tracker.track(stream, boxes[0], ts))
-    assert [r[0] for r in rows] == list(ts)  # one box per requested time still
-    assert tracker.num_updates == 3 * (len(ts) - 1)
 
 
 def test_empty_window_keeps_the_box(square):

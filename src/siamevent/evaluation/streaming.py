@@ -60,8 +60,7 @@ def _stream_events(tracker: EventTracker, sequence, options: StreamingOptions):
         if t_now > t_end:
             break
         start = time.perf_counter()
-        for t_from, t_to in tracker.update_steps(t_prev, t_now):
-            box = tracker.update(tracker.window(stream, t_from, t_to), t_to)
+        box = tracker.update(tracker.window(stream, t_prev, t_now), t_now)
         cost = _elapsed_us(start, options.speed_factor)
         clock = t_now + cost
         available.append(clock)

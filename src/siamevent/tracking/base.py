@@ -91,14 +91,6 @@ class EventTracker(Tracker):
         """Events of one update: (t_prev, t_now] unless a subclass configures otherwise."""
         return stream.slice_time_right_closed(t_prev, t_now)
 
-    def update_steps(self, t_prev: int, t_now: int) -> list[tuple[int, int]]:
-        """The ``(t_from, t_to)`` updates that carry the box from one requested time to the next.
-
-        One update by default; an event tracker may update more often than the
-        GT rows are spaced, since events arrive between them.
-        """
-        return [(t_prev, t_now)]
-
     def init_events(self, stream: EventStream, t_us: int) -> EventStream:
         """Events used to build the template: everything up to and including ``t_us``."""
         return stream.slice_time_right_closed(np.iinfo(np.int64).min, t_us)
@@ -115,8 +107,7 @@ class EventTracker(Tracker):
         """Yield ``(t_us, box, compute_s)`` for ``ts[1:]``, the tracker initialised at ``ts[0]``."""
         for t_prev, t_now in zip(ts[:-1], ts[1:]):
             start = time.perf_counter()
-            for t_from, t_to in self.update_steps(int(t_prev), int(t_now)):
-                box = self.update(self.window(stream, t_from, t_to), t_to)
+            box = self.update(self.window(stream, int(t_prev), int(t_now)), int(t_now))
             yield int(t_now), tuple(float(v) for v in box), time.perf_counter() - start
 
     def track_sequence(self, sequence, init_box=None, timestamps_us=None) -> TrackResult:

@@ -51,10 +51,6 @@ class TrackerConfig(StrictConfig):
     window_mode: Literal["since_last", "duration", "count"] = "since_last"
     window_duration_us: int = 20_000
     window_event_count: int = 20_000
-    #: the longest time one update may span: requested times further apart than this are
-    #: reached through equal intermediate updates, so each sees a training-length event
-    #: window and a small displacement (0 = exactly one update per requested time)
-    max_update_interval_us: int = 0
     #: the template's time window; 20 ms, like the training pairs' ``PairConfig.template_window_us``
     template_window_us: int = 20_000
     #: "torch" runs the network with PyTorch; "onnx" runs the exported branches with onnxruntime
@@ -89,10 +85,6 @@ class TrackerConfig(StrictConfig):
         for name in ("window_duration_us", "window_event_count", "template_window_us"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"TrackerConfig.{name} must be positive, got {getattr(self, name)}")
-        if self.max_update_interval_us < 0:
-            raise ConfigError(
-                f"TrackerConfig.max_update_interval_us must be >= 0, got {self.max_update_interval_us}"
-            )
         if self.min_target_size <= 0:
             raise ConfigError(
                 f"TrackerConfig.min_target_size must be positive, got {self.min_target_size}"

@@ -122,14 +122,6 @@ class SiamEventTracker(EventTracker):
         start = max(end - cfg.window_event_count, 0)
         return EventStream(stream.events[start:end], stream.width, stream.height)
 
-    def update_steps(self, t_prev: int, t_now: int) -> list[tuple[int, int]]:
-        interval = self.config.max_update_interval_us
-        if interval <= 0 or t_now - t_prev <= interval:
-            return [(t_prev, t_now)]
-        count = -(-(t_now - t_prev) // interval)
-        edges = [t_prev + (t_now - t_prev) * k // count for k in range(count + 1)]
-        return list(zip(edges[:-1], edges[1:]))
-
     def init_events(self, stream: EventStream, t_us: int) -> EventStream:
         return stream.slice_time_right_closed(t_us - self.config.template_window_us, t_us)
 
