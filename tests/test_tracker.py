@@ -345,6 +345,21 @@ def test_track_sequence_uses_edge_initialisation(tmp_path, square):
     assert result.boxes.shape == (len(ts), 4) and np.array_equal(result.timestamps_us, ts)
     assert make_tracker(edge_init=False).track_sequence(sequence).info["template"] == "events"
 
+    # the streaming evaluation starts the tracker the same way as the offline run
+    from siamevent.evaluation.streaming import StreamingOptions, stream_track
+
+    streamed = make_tracker()
+    templates = []
+    original = streamed.edge_init_template
+
+    def recorded(*args):
+        templates.append(original(*args))
+        return templates[-1]
+
+    streamed.edge_init_template = recorded
+    stream_track(streamed, sequence, StreamingOptions())
+    assert len(templates) == 1 and templates[0][0] is not None
+
 
 def test_frames_network_is_refused():
     net = SiamEventNet(ModelConfig(representation="frames", exemplar_size=87, instance_size=127, width_mult=0.25))

@@ -51,7 +51,7 @@ def _stream_events(tracker: EventTracker, sequence, options: StreamingOptions):
     stream = sequence.events()
     init_box = tuple(float(v) for v in sequence.init_box)
     start = time.perf_counter()
-    tracker.init(tracker.init_events(stream, int(ts[0])), init_box, int(ts[0]))
+    tracker.init_sequence(sequence, stream, init_box, int(ts[0]))
     clock = int(ts[0]) + _elapsed_us(start, options.speed_factor)
     available, boxes, compute = [int(ts[0])], [init_box], []
     t_prev, t_end = int(ts[0]), int(ts[-1])

@@ -95,6 +95,15 @@ class EventTracker(Tracker):
         """Events used to build the template: everything up to and including ``t_us``."""
         return stream.slice_time_right_closed(np.iinfo(np.int64).min, t_us)
 
+    def init_sequence(self, sequence, stream: EventStream, box, t_us: int) -> str:
+        """Start on ``box`` at time ``t_us`` of ``sequence`` (whose events are ``stream``).
+
+        Returns what built the template. The offline runs and the streaming
+        evaluation both start here, so a tracker starts the same way in both.
+        """
+        self.init(self.init_events(stream, t_us), box, t_us)
+        return "events"
+
     def track(self, stream: EventStream, init_box, timestamps_us: Iterable[int]) -> Iterator[tuple]:
         """Yield ``(t_us, box, compute_s)`` per timestamp; the first is the init box."""
         ts = check_timestamps(list(timestamps_us))

@@ -29,6 +29,7 @@ Robustness (each covered by tests/test_tracker.py):
 
 from __future__ import annotations
 
+import itertools
 import os
 import time
 from collections.abc import Iterable, Iterator
@@ -218,21 +219,22 @@ class SiamEventTracker(EventTracker):
             crops = resample(grids.expand(len(sizes), *grids.shape[1:]), torch.from_numpy(points))
         return crops.numpy()
 
-    def track(self, stream: EventStream, init_box, timestamps_us: Iterable[int], *,
-              template_events: EventStream | None = None, template_window=None) -> Iterator[tuple]:
-        """Yield ``(t_us, box, compute_s)`` per timestamp; the first is the (clipped) init box.
-
-        ``template_events`` (with their ``template_window``) replace the events
-        before the init time, e.g. the target edge initialisation.
-        """
+    def track(self, stream: EventStream, init_box, timestamps_us: Iterable[int]) -> Iterator[tuple]:
+        """Yield ``(t_us, box, compute_s)`` per timestamp; the first is the (clipped) init box."""
         ts = check_timestamps(list(timestamps_us))
         start = time.perf_counter()
-        if template_events is None:
-            self.init(self.init_events(stream, int(ts[0])), init_box, int(ts[0]))
-        else:
-            self.init(template_events, init_box, int(ts[0]), time_window=template_window)
+        self.init(self.init_events(stream, int(ts[0])), init_box, int(ts[0]))
         yield int(ts[0]), self.box, time.perf_counter() - start
         yield from self.follow(stream, ts)
+
+    def init_sequence(self, sequence, stream: EventStream, box, t_us: int) -> str:
+        """The paper's target edge initialisation when enabled and the sequence has the frame."""
+        if self.config.edge_init:
+            events, window = self.edge_init_template(sequence, box, t_us)
+            if events is not None:
+                self.init(events, box, t_us, time_window=window)
+                return "edge_init"
+        return super().init_sequence(sequence, stream, box, t_us)
 
     def edge_init_template(self, sequence, box, t_us: int):
         """``(events, window)`` of the target edge initialisation of the sequence's frame at ``t_us``,
@@ -257,12 +259,11 @@ class SiamEventTracker(EventTracker):
     def track_sequence(self, sequence, init_box=None, timestamps_us=None) -> TrackResult:
         ts = sequence.timestamps_us if timestamps_us is None else check_timestamps(timestamps_us)
         box = sequence.init_box if init_box is None else init_box
-        template_events, template_window = (None, None)
-        if self.config.edge_init:
-            template_events, template_window = self.edge_init_template(sequence, box, int(ts[0]))
-        rows = self.track(sequence.events(), box, ts, template_events=template_events,
-                          template_window=template_window)
-        return self.collect(rows, template="edge_init" if template_events is not None else "events")
+        stream = sequence.events()
+        start = time.perf_counter()
+        template = self.init_sequence(sequence, stream, box, int(ts[0]))
+        first = (int(ts[0]), self.box, time.perf_counter() - start)
+        return self.collect(itertools.chain([first], self.follow(stream, ts)), template=template)
 
     def collect(self, rows, **info) -> TrackResult:
         """Run :meth:`track`'s iterator ``rows`` to the end into a :class:`TrackResult`."""
