@@ -48,8 +48,11 @@ from siamevent.tracking.siamevent_tracker import SiamEventTracker
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 DEFAULT_RECORDING = SHARED / "events" / "rpg_dynamic_translation_0.49s"
 DEFAULT_VIDEO = SHARED / "frames" / "otb_crossing"
-PAPER_FPS = {"real events, embedding included": 25, "already embedded": 120,
-             "simulation + tracking": 10, "edge detector off": 37, "edge detector on": 25}
+#: the paper's figures, keyed like the rows of our table
+PAPER_FPS = {"real events, embedding included (every update runs the network)": "25",
+             "already embedded (network and post-processing only)": "120",
+             "simulation + tracking": "10",
+             "edge detector off -> on": "37 -> 25"}
 
 
 def merged(timings: list[Timing]) -> Timing:
@@ -94,7 +97,7 @@ def main() -> int:
 
         video = load_video_input(args.video)
         count = min(args.frames, video.num_frames)
-        boxes = video.boxes if video.boxes is not None else None
+        boxes = video.boxes
         if boxes is None or not np.all(np.isfinite(boxes[1])):
             print(f"{args.video}: needs a finite GT box at frame 2 to start tracking", file=sys.stderr)
             return 1
@@ -109,13 +112,17 @@ def main() -> int:
     say()
     say("| Measure | Paper (fps) | Ours (fps) | Ours, median ms per update |")
     say("|---|---|---|---|")
-    ours = {"real events, embedding included": edge_on, "already embedded": embedded,
-            "simulation + tracking": simulated, "edge detector off": edge_off, "edge detector on": edge_on}
-    for label, timing in ours.items():
-        say(f"| {label} | {PAPER_FPS[label]} | {timing.fps:.1f} | {timing.median_ms:.2f} |")
+    ours = {"real events, embedding included (every update runs the network)": (edge_off.fps, edge_off.median_ms),
+            "already embedded (network and post-processing only)": (embedded.fps, embedded.median_ms),
+            "simulation + tracking": (simulated.fps, simulated.median_ms)}
+    for label, (fps, median) in ours.items():
+        say(f"| {label} | {PAPER_FPS[label]} | {fps:.1f} | {median:.2f} |")
+    say(f"| edge detector off -> on | {PAPER_FPS['edge detector off -> on']} | {edge_off.fps:.1f} -> "
+        f"{edge_on.fps:.1f} ({skipped} of {updates} updates skipped) | {edge_off.median_ms:.2f} -> "
+        f"{edge_on.median_ms:.2f} |")
     say()
-    say(f"Edge detector on / off: {edge_on.fps / edge_off.fps:.2f}x (paper {25 / 37:.2f}x); "
-        f"embedded / full pipeline: {embedded.fps / edge_off.fps:.2f}x (paper {120 / 25:.2f}x).")
+    say(f"Embedded / full pipeline: {embedded.fps / edge_off.fps:.2f}x (paper {120 / 25:.2f}x). "
+        f"Edge detector on / off: {edge_on.fps / edge_off.fps:.2f}x (paper {25 / 37:.2f}x).")
 
     names = [n for n in args.baselines.split(",") if n]
     if names:
@@ -123,13 +130,13 @@ def main() -> int:
                                 progress=sys.stderr.isatty(),
                                 on_failure=lambda t, msg: print(f"{t} failed: {msg}", file=sys.stderr))
         say()
-        say("| Tracker on the RPG objects | FPS (updates / compute s) | SiamEvent / it |")
+        say("| Tracker on the RPG objects | FPS (updates / compute s) | SiamEvent (edge detector on / off) / it |")
         say("|---|---|---|")
-        say(f"| siamevent (edge detector on) | {edge_on.fps:.1f} | 1.00 |")
+        say(f"| siamevent, edge detector on / off | {edge_on.fps:.1f} / {edge_off.fps:.1f} | 1.00 |")
         for name in names:
             if name in result.trackers:
                 fps = result.total_fps[name]
-                say(f"| {name} | {fps:.1f} | {edge_on.fps / fps:.2f} |")
+                say(f"| {name} | {fps:.1f} | {edge_on.fps / fps:.2f} / {edge_off.fps / fps:.2f} |")
     atomic_write_text(args.out / "speed.md", "\n".join(lines) + "\n")
     return 0
 
