@@ -89,5 +89,6 @@ def main() -> None:
                   f"(medians {pipeline.median_ms / bare.median_ms:.3f}), "
                   f"cpu {pipeline.cpu_s.mean() / bare.cpu_s.mean():.3f}")
 
+
 if __name__ == "__main__":
     main()

@@ -8,6 +8,7 @@ Evaluation only calls :meth:`Tracker.track_sequence`. Event trackers implement
 
 from __future__ import annotations
 
+import itertools
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterable, Iterator
@@ -122,7 +123,11 @@ class EventTracker(Tracker):
     def track_sequence(self, sequence, init_box=None, timestamps_us=None) -> TrackResult:
         ts = sequence.timestamps_us if timestamps_us is None else check_timestamps(timestamps_us)
         box = sequence.init_box if init_box is None else init_box
-        return TrackResult.from_rows(self.track(sequence.events(), box, ts))
+        stream = sequence.events()
+        start = time.perf_counter()
+        self.init_sequence(sequence, stream, box, int(ts[0]))
+        first = (int(ts[0]), tuple(float(v) for v in box), time.perf_counter() - start)
+        return TrackResult.from_rows(itertools.chain([first], self.follow(stream, ts)))
 
 
 class FrameTracker(Tracker):
