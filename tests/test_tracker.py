@@ -248,6 +248,45 @@ def test_window_modes(square):
     assert template.t.min() > 10_000 and template.t.max() <= 20_000
 
 
+def test_search_density_cap_keeps_the_latest_events(square):
+    stream, boxes, ts = square
+    window = make_tracker().window(stream, int(ts[0]), int(ts[1]))
+    uncapped = make_tracker()
+    uncapped.init(uncapped.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+    search_size = search_region_size(*uncapped._size, uncapped.exemplar_size, uncapped.instance_size)
+    same, t0 = uncapped.cap_search_density(window, search_size, int(ts[0]))
+    assert same is window and t0 == int(ts[0])
+    capped = make_tracker(max_search_density=0.01)
+    capped.init(capped.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+    kept, t0 = capped.cap_search_density(window, search_size, int(ts[0]))
+    scale = max(capped.locator.scales)
+    limit = int(0.01 * search_size[0] * scale * search_size[1] * scale)
+    assert 0 < limit < len(window)
+    assert count_region_events(kept, *capped._center, search_size[0] * scale, search_size[1] * scale) == limit
+    assert np.array_equal(kept.events, window.events[len(window) - len(kept):])
+    assert kept.t_first - 1 == t0 > int(ts[0])
+    box = capped.update(window, int(ts[1]))
+    assert np.all(np.isfinite(box))
+    with pytest.raises(ConfigError, match="max_search_density"):
+        tracker_preset("paper", max_search_density=-1.0)
+
+
+def test_low_peak_logit_holds_the_box(square):
+    stream, boxes, ts = square
+    free, gated = make_tracker(), make_tracker(min_peak_logit=1e9)
+    for tracker in (free, gated):
+        tracker.init(tracker.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+    window = free.window(stream, int(ts[0]), int(ts[1]))
+    moved = free.update(window, int(ts[1]))
+    held = gated.update(window, int(ts[1]))
+    assert moved != held and held == pytest.approx(tuple(boxes[0]))
+    assert (gated.num_held, gated.num_skipped, free.num_held) == (1, 0, 0)
+    always_held = make_tracker(min_peak_logit=1e9)
+    result = always_held.collect(always_held.track(stream, boxes[0], ts))
+    assert result.info["held"] == len(ts) - 1 - result.info["skipped"] > 0
+    np.testing.assert_allclose(result.boxes, np.repeat(boxes[:1], len(ts), axis=0))
+
+
 # ------------------------------------------------------------------ tracking and robustness
 def test_track_yields_one_finite_box_per_timestamp(square):
     stream, boxes, ts = square

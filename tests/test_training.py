@@ -143,6 +143,25 @@ def test_pairs_are_deterministic_and_respect_the_time_constraints(dataset_dir):
     assert len(seen) > 1
 
 
+def test_search_window_range_draws_window_lengths_per_pair(dataset_dir):
+    config = tiny_config(dataset_dir, pairs={"edge_init": False, "template_window_us": 20_000,
+                                             "search_window_range_us": [5_000, 40_000],
+                                             "max_gap_us": 60_000, "min_events": 5})
+    first, second = PairSampler(config), PairSampler(config)
+    lengths = []
+    for index in range(8):
+        a, b = first.pair(0, index), second.pair(0, index)
+        assert a.search_window == b.search_window
+        length = a.search_window[1] - a.search_window[0]
+        assert 5_000 <= length <= 40_000
+        assert a.search_window[0] >= a.template_window[1] - config.train.pairs.max_overlap_us
+        assert np.all((a.search.t >= a.search_window[0]) & (a.search.t <= a.search_window[1]))
+        lengths.append(length)
+    assert len(set(lengths)) > 1
+    with pytest.raises(ConfigError, match="search_window_range_us"):
+        config.with_overrides(["train.pairs.search_window_range_us=[30000,10000]"])
+
+
 def test_search_is_centred_on_the_target_up_to_the_augmentation(dataset_dir):
     config = tiny_config(dataset_dir)
     sampler = PairSampler(config)

@@ -49,6 +49,13 @@ class TrackerConfig(StrictConfig):
     #: sequence has frames (the paper's target edge initialisation)
     edge_init: bool = True
     window_mode: Literal["since_last", "duration", "count"] = "since_last"
+    #: cap on the search region's event density (events per pixel); 0 = no cap. When the
+    #: window holds more, only its latest events up to the cap are embedded (the edge
+    #: detector still counts the whole window)
+    max_search_density: float = 0.0
+    #: keep the previous box when the winning response peak (a logit: the network's
+    #: target/background decision is at 0) is below this; None always moves (SiamFC)
+    min_peak_logit: float | None = None
     window_duration_us: int = 20_000
     window_event_count: int = 20_000
     #: the template's time window; 20 ms, like the training pairs' ``PairConfig.template_window_us``
@@ -79,6 +86,10 @@ class TrackerConfig(StrictConfig):
         if self.response_upsample < 1:
             raise ConfigError(
                 f"TrackerConfig.response_upsample must be >= 1, got {self.response_upsample}"
+            )
+        if self.max_search_density < 0:
+            raise ConfigError(
+                f"TrackerConfig.max_search_density must be >= 0, got {self.max_search_density}"
             )
         if self.edge_ratio < 0:
             raise ConfigError(f"TrackerConfig.edge_ratio must be >= 0, got {self.edge_ratio}")

@@ -42,7 +42,7 @@ from siamevent.events import EventStream
 from siamevent.geometry import check_box, search_region_size, target_region_size
 from siamevent.tracking.base import EventTracker, TrackResult, check_timestamps
 from siamevent.tracking.config import TrackerConfig, tracker_preset
-from siamevent.tracking.edge_detector import EdgeDetector
+from siamevent.tracking.edge_detector import EdgeDetector, region_mask
 from siamevent.tracking.siamese_core import SiameseLocator, clamp_state
 
 class SiamEventTracker(EventTracker):
@@ -89,6 +89,7 @@ class SiamEventTracker(EventTracker):
         self._t_last = None
         self.num_updates = 0
         self.num_skipped = 0
+        self.num_held = 0
 
     @classmethod
     def from_pretrained(cls, config: str = "fast", weights: str | os.PathLike | None = None,
@@ -161,6 +162,7 @@ class SiamEventTracker(EventTracker):
         self._t_last = int(t_us)
         self.num_updates = 0
         self.num_skipped = 0
+        self.num_held = 0
 
     def update(self, events: EventStream, t_us: int) -> tuple[float, float, float, float]:
         if self._t_last is None:
@@ -180,10 +182,30 @@ class SiamEventTracker(EventTracker):
             self.num_skipped += 1
             return self.box
         search_size = search_region_size(*self._size, self.exemplar_size, self.instance_size)
+        events, t0 = self.cap_search_density(events, search_size, t0)
         tensors = self.search_tensors(events, search_size, t0, t_us)
         location = self.locator.locate(tensors, self._center, self._size, search_size, self._sensor)
+        if self.config.min_peak_logit is not None and location.peak_score < self.config.min_peak_logit:
+            self.num_held += 1
+            return self.box
         self._center, self._size = location.center, location.target_size
         return self.box
+
+    def cap_search_density(self, events: EventStream, search_size, t0: int) -> tuple[EventStream, int]:
+        """The window's latest events, cut so the largest search region holds at most
+        ``max_search_density`` events per pixel, and the start time of what is kept."""
+        cap = self.config.max_search_density
+        if cap <= 0:
+            return events, t0
+        scale = max(self.locator.scales)
+        sw, sh = search_size[0] * scale, search_size[1] * scale
+        inside = np.flatnonzero(region_mask(events, *self._center, sw, sh))
+        limit = max(int(cap * sw * sh), 1)
+        if len(inside) <= limit:
+            return events, t0
+        start = int(inside[len(inside) - limit])
+        kept = EventStream(events.events[start:], events.width, events.height)
+        return kept, max(int(kept.t_first) - 1, t0)
 
     def search_tensors(self, events: EventStream, search_size, t0: int, t1: int) -> np.ndarray:
         """``(S, C, I, I)`` search crops around the current centre, one per scale."""
@@ -268,4 +290,5 @@ class SiamEventTracker(EventTracker):
     def collect(self, rows, **info) -> TrackResult:
         """Run :meth:`track`'s iterator ``rows`` to the end into a :class:`TrackResult`."""
         rows = list(rows)  # the update counters are final only once the iterator is spent
-        return TrackResult.from_rows(rows, **info, updates=self.num_updates, skipped=self.num_skipped)
+        return TrackResult.from_rows(rows, **info, updates=self.num_updates, skipped=self.num_skipped,
+                                    held=self.num_held)

@@ -104,6 +104,10 @@ class SceneSettings(StrictConfig):
     target_size_range: tuple[float, float] = (24.0, 64.0)
     #: share of scenes with a moving camera, as ``SceneConfig.camera_motion_prob``
     camera_motion_prob: float = 0.4
+    #: share of scenes on a photo background, as ``SceneConfig.photo_background_prob``
+    photo_background_prob: float = 0.5
+    #: how many distractor objects a scene holds, as ``SceneConfig.num_distractors_range``
+    num_distractors_range: tuple[int, int] = (1, 4)
 
     def __post_init__(self) -> None:
         if self.pairs_per_scene < 1:
@@ -118,6 +122,9 @@ class PairConfig(StrictConfig):
     template_window_us: int = 20_000
     #: search events are those in [t4 - search_window_us, t4]
     search_window_us: int = 20_000
+    #: when set, each pair draws its search window length log-uniformly from this range
+    #: instead, so the network sees the event densities of slower or faster update rates
+    search_window_range_us: tuple[int, int] | None = None
     #: the largest gap t4 - t2 between template and search
     max_gap_us: int = 100_000
     #: how far the search window may start before the template window ends (t3 >= t2 - this)
@@ -135,6 +142,13 @@ class PairConfig(StrictConfig):
         for name in ("template_window_us", "search_window_us", "max_gap_us"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"PairConfig.{name}={getattr(self, name)} must be positive")
+        if self.search_window_range_us is not None:
+            low, high = self.search_window_range_us
+            if not 0 < low <= high:
+                raise ConfigError(
+                    f"PairConfig.search_window_range_us={self.search_window_range_us} must be "
+                    "(low, high) with 0 < low <= high"
+                )
         if self.max_overlap_us < 0:
             raise ConfigError(f"PairConfig.max_overlap_us={self.max_overlap_us} must be >= 0")
         if not 0 <= self.max_stretch < 1:

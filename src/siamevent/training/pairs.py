@@ -90,6 +90,8 @@ class GeneratorSource:
             width=settings.width, height=settings.height, duration_us=settings.duration_us,
             render_fps=settings.render_fps, gt_rate_hz=settings.gt_rate_hz,
             target_size_range=settings.target_size_range, camera_motion_prob=settings.camera_motion_prob,
+            photo_background_prob=settings.photo_background_prob,
+            num_distractors_range=settings.num_distractors_range,
             keep_frames=needs_frames, blur_ns=(),
         )
         self.pairs_per_scene = settings.pairs_per_scene
@@ -158,10 +160,11 @@ class PairSampler:
             raise SequenceError(f"{track.name}: fewer than two GT rows with a valid box; cannot draw pairs")
         last = None
         for _ in range(MAX_ATTEMPTS):
-            rows_pair = self._rows(track, rows, rng)
+            search_us = self._search_window_us(rng)
+            rows_pair = self._rows(track, rows, search_us, rng)
             if rows_pair is None:
                 continue
-            last = self._build(track, *rows_pair, rng)
+            last = self._build(track, *rows_pair, search_us, rng)
             if self._enough_events(last):
                 return last
         if last is None:
@@ -173,12 +176,19 @@ class PairSampler:
         return last
 
     # ------------------------------------------------------------ internals
-    def _rows(self, track: Track, rows: np.ndarray, rng: np.random.Generator) -> tuple[int, int] | None:
+    def _search_window_us(self, rng: np.random.Generator) -> int:
+        if self.pairs.search_window_range_us is None:
+            return self.pairs.search_window_us
+        low, high = self.pairs.search_window_range_us
+        return int(round(np.exp(rng.uniform(np.log(low), np.log(high)))))
+
+    def _rows(self, track: Track, rows: np.ndarray, search_us: int,
+              rng: np.random.Generator) -> tuple[int, int] | None:
         ts = track.timestamps_us
         template_row = int(rows[rng.integers(len(rows))])
         t2 = int(ts[template_row])
         gap = ts[rows] - t2
-        search_start = ts[rows] - self.pairs.search_window_us
+        search_start = ts[rows] - search_us
         allowed = rows[(gap > 0) & (gap <= self.pairs.max_gap_us)
                        & (search_start >= t2 - self.pairs.max_overlap_us)]
         if not len(allowed):
@@ -199,13 +209,13 @@ class PairSampler:
         cy = y + h / 2.0 + shift[1] * rh / out_size
         return cx, cy, rw, rh
 
-    def _build(self, track: Track, template_row: int, search_row: int, rng) -> TrainingPair:
+    def _build(self, track: Track, template_row: int, search_row: int, search_us: int, rng) -> TrainingPair:
         exemplar, instance = self.model.exemplar_size, self.model.instance_size
         z_region = self._augmented_region(track.boxes[template_row], exemplar, False, rng)
         x_region = self._augmented_region(track.boxes[search_row], instance, True, rng)
         t2, t4 = int(track.timestamps_us[template_row]), int(track.timestamps_us[search_row])
         z_window = (t2 - self.pairs.template_window_us, t2)
-        x_window = (t4 - self.pairs.search_window_us, t4)
+        x_window = (t4 - search_us, t4)
         if self.model.representation == "frames":
             template = _image_crop(track.frame(template_row), z_region, exemplar)
             search = _image_crop(track.frame(search_row), x_region, instance)
