@@ -71,6 +71,9 @@ def test_evaluate_rejects_unknown_tracker_and_sequence(tmp_path, capsys):
     assert main(["evaluate", "--dataset", str(dataset), "--trackers", "kcf", "--sequences", "zeta",
                  "--out", str(tmp_path / "o"), "--workers", "1"]) == 1
     assert "zeta" in capsys.readouterr().err
+    assert main(["evaluate", "--dataset", str(dataset), "--trackers", "siamevent", "--tracker-set",
+                 "max_search_denisty=0.1", "--out", str(tmp_path / "o")]) == 1
+    assert "unknown key" in capsys.readouterr().err
 
 
 def test_sequences_without_init_box_are_skipped_with_a_warning(tmp_path):

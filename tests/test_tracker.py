@@ -85,7 +85,9 @@ def test_presets_hold_the_paper_constants():
     assert paper.window_influence == 0.176 and paper.response_upsample == 16
     assert paper.edge_detector and paper.edge_init and paper.edge_ratio == 0.05
     assert paper.window_mode == "since_last"
-    assert tracker_preset("fast").num_scales == 1
+    assert paper.max_search_density == 0 and paper.min_peak_logit is None
+    fast = tracker_preset("fast")
+    assert (fast.num_scales, fast.max_search_density, fast.min_peak_logit) == (1, 0.15, None)
     assert tracker_preset("fast", backend="onnx").backend == "onnx"
 
 

@@ -75,6 +75,27 @@ def test_track_every_ms(workdir, tmp_path, capsys):
     assert summary["frames"] == expected == len(read_boxes(out))
 
 
+def test_track_tracker_set_overrides_the_preset(workdir, tmp_path, capsys, monkeypatch):
+    built = []
+    original = runner.track_input
+
+    def recording(*args, tracker, **kwargs):
+        built.append(tracker.config)
+        return original(*args, tracker=tracker, **kwargs)
+
+    monkeypatch.setattr(runner, "track_input", recording)
+    rc = main(["track", str(workdir["sequence"].path), "--weights", str(workdir["weights"]),
+               "--out", str(tmp_path / "b.txt"), "--tracker-set", "num_scales=3",
+               "--tracker-set", "max_search_density=0.15"])
+    assert rc == 0 and (built[0].num_scales, built[0].max_search_density) == (3, 0.15)
+    capsys.readouterr()
+    for bad, needle in (("num_scale=3", "unknown key"), ("num_scales=many", "integer"), ("num_scales", "key=value")):
+        rc = main(["track", str(workdir["sequence"].path), "--weights", str(workdir["weights"]),
+                   "--out", str(tmp_path / "b.txt"), "--tracker-set", bad])
+        err = capsys.readouterr().err.strip()
+        assert rc == 1 and needle in err and len(err.splitlines()) == 1
+
+
 def test_track_errors_are_one_line(workdir, tmp_path, capsys, monkeypatch):
     bad_ts = tmp_path / "bad.txt"
     bad_ts.write_text("0\n20000\n10000\n")

@@ -30,6 +30,9 @@ def register(subparsers) -> None:
     parser.add_argument("--include-first", action="store_true",
                         help="score the first (init) frame too, as OTB does (default: excluded, as GOT-10k)")
     parser.add_argument("--weights", default=None, metavar="PATH", help="checkpoint for the siamevent tracker")
+    parser.add_argument("--tracker-set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a field of the siamevent tracker's config, e.g. "
+                             "--tracker-set num_scales=3 (repeatable; docs/tracking.md)")
     parser.add_argument("--siamfc-weights", default=None, metavar="PATH",
                         help="checkpoint for the siamfc* trackers (default: the shipped weights/siamfc/model.pt)")
     parser.set_defaults(func=run)
@@ -43,13 +46,14 @@ def run(args: argparse.Namespace) -> int:
     from siamevent.evaluation.registry import parse_tracker_names
     from siamevent.evaluation.report import overall_table
     from siamevent.evaluation.streaming import StreamingOptions
+    from siamevent.tracking.config import parse_tracker_overrides
 
     names = parse_tracker_names(args.trackers)
     if args.workers < 1:
         raise SiamEventError(f"--workers must be at least 1, got {args.workers}")
-    options = {}
+    options = {"siamevent": parse_tracker_overrides(args.tracker_set)}
     if args.weights:
-        options["siamevent"] = {"weights": args.weights}
+        options["siamevent"]["weights"] = args.weights
     if args.siamfc_weights:
         for name in ("siamfc", "siamfc-blur8", "siamfc-blur16"):
             options[name] = {"weights": args.siamfc_weights}

@@ -44,6 +44,9 @@ def register(subparsers) -> None:
                         help="run the network with PyTorch or onnxruntime (default torch)")
     parser.add_argument("--threads", type=int, default=0, metavar="N",
                         help="threads for the network (default 0: all cores; use 1 on a busy shared machine)")
+    parser.add_argument("--tracker-set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a field of the tracker config, e.g. --tracker-set num_scales=3 "
+                             "(repeatable; docs/tracking.md)")
     parser.add_argument("--video", default=None, metavar="OUT.mp4", help="also render the events with the boxes")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON on the last line")
     parser.set_defaults(func=run)
@@ -52,11 +55,13 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import json
 
+    from siamevent.tracking.config import parse_tracker_overrides
     from siamevent.tracking.runner import track_input
     from siamevent.tracking.siamevent_tracker import SiamEventTracker
 
-    tracker = SiamEventTracker.from_pretrained(args.config, args.weights, backend=args.backend,
-                                               num_threads=args.threads)
+    overrides = {"backend": args.backend, "num_threads": args.threads,
+                 **parse_tracker_overrides(args.tracker_set)}
+    tracker = SiamEventTracker.from_pretrained(args.config, args.weights, **overrides)
     summary = track_input(
         args.input, args.out, init_box=args.init, timestamps_path=args.timestamps,
         every_ms=args.every_ms, video=args.video, tracker=tracker,

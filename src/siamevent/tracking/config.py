@@ -108,7 +108,9 @@ _PRESETS = {
     # The paper's tracker: SiamFC's 3-scale search with the SiamEvent edge detector.
     "paper": {},
     # One scale: a third of the per-update network work, at the cost of a fixed box size.
-    "fast": {"num_scales": 1},
+    # The density cap keeps real videos' dense windows near the densities the shipped
+    # network was trained on (docs/tracking.md, "One update").
+    "fast": {"num_scales": 1, "max_search_density": 0.15},
 }
 
 TRACKER_PRESETS = tuple(_PRESETS)
@@ -119,3 +121,20 @@ def tracker_preset(name: str, **overrides) -> TrackerConfig:
     if name not in _PRESETS:
         raise ConfigError(f"unknown tracker preset {name!r}; choose one of {list(_PRESETS)}")
     return TrackerConfig.from_dict({**_PRESETS[name], **overrides}, where=f"tracker preset {name!r}")
+
+
+def parse_tracker_overrides(assignments: list[str]) -> dict:
+    """``["key=value", ...]`` (values parsed as YAML) -> :class:`TrackerConfig` overrides.
+
+    Keys and values are checked at once, so a typo fails before any tracking starts.
+    """
+    import yaml
+
+    overrides = {}
+    for item in assignments:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--tracker-set {item!r}: expected key=value, e.g. max_search_density=0.15")
+        overrides[key.strip()] = yaml.safe_load(raw)
+    TrackerConfig.from_dict(overrides, where="--tracker-set")
+    return overrides
