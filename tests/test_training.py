@@ -18,6 +18,7 @@ from siamevent.events import EventStream
 from siamevent.training.checkpoint import load_model, save_checkpoint
 from siamevent.training.config import ExperimentConfig, ModelConfig, preset
 from siamevent.training.losses import balanced_logistic_loss, balanced_weights, response_labels
+from siamevent.geometry import pixels_in_region
 from siamevent.training.pairs import PairSampler, TrainingPair, collate_pairs
 
 WIDTH, HEIGHT, ROWS, ROW_US = 96, 72, 16, 20_000
@@ -160,6 +161,25 @@ def test_search_window_range_draws_window_lengths_per_pair(dataset_dir):
     assert len(set(lengths)) > 1
     with pytest.raises(ConfigError, match="search_window_range_us"):
         config.with_overrides(["train.pairs.search_window_range_us=[30000,10000]"])
+
+
+def test_search_density_cap_keeps_the_latest_events_of_the_crop(dataset_dir):
+    config = tiny_config(dataset_dir)
+    capped = PairSampler(config.with_overrides(["train.pairs.max_search_density=0.002"]))
+    for index in range(4):
+        full = PairSampler(config).pair(0, index)
+        search, window = capped._cap_density(full.search, full.search_window)
+        _, _, rw, rh = full.search.region
+        limit = max(int(0.002 * rw * rh), 1)
+        assert 0 < len(search) < len(full.search) and search.region == full.search.region
+        np.testing.assert_array_equal(search.t, full.search.t[-len(search):])
+        assert window == (int(search.t[0]) - 1, full.search_window[1])
+        inside = pixels_in_region(search.x + search.origin_x, search.y + search.origin_y, *search.region)
+        assert int(inside.sum()) == limit
+        drawn = capped.pair(0, index)
+        inside = pixels_in_region(drawn.search.x + drawn.search.origin_x, drawn.search.y + drawn.search.origin_y,
+                                  *drawn.search.region)
+        assert int(inside.sum()) <= max(int(0.002 * drawn.search.region[2] * drawn.search.region[3]), 1)
 
 
 def test_search_is_centred_on_the_target_up_to_the_augmentation(dataset_dir):

@@ -95,3 +95,23 @@ def scale_factors(num_scales: int, scale_step: float) -> np.ndarray:
     """SiamFC's scale pyramid step ** [-(n-1)/2 .. (n-1)/2]."""
     exponents = np.arange(num_scales) - (num_scales - 1) / 2.0
     return scale_step ** exponents
+
+
+def pixels_in_region(x: np.ndarray, y: np.ndarray, cx: float, cy: float, rw: float, rh: float) -> np.ndarray:
+    """Per event: does the pixel centre ``(x + 0.5, y + 0.5)`` of integer sensor coordinates
+    ``x``, ``y`` lie in the region of size ``rw x rh`` centred at ``(cx, cy)``?"""
+    x0, y0, x1, y1 = region_bounds(cx, cy, rw, rh)
+    # Integer bounds on the raw coordinates avoid a float copy of every event.
+    ix0, iy0 = max(int(np.ceil(x0 - 0.5)), 0), max(int(np.ceil(y0 - 0.5)), 0)
+    ix1, iy1 = int(np.ceil(x1 - 0.5)), int(np.ceil(y1 - 0.5))
+    if len(x) == 0 or ix1 <= ix0 or iy1 <= iy0:
+        return np.zeros(len(x), dtype=bool)
+    return (x >= ix0) & (x < ix1) & (y >= iy0) & (y < iy1)
+
+
+def density_cut(inside: np.ndarray, area: float, max_density: float) -> int:
+    """First index of the time-ordered events to keep so that the kept tail holds at most
+    ``max_density x area`` (at least 1) of the events flagged ``inside``; 0 keeps them all."""
+    limit = max(int(max_density * area), 1)
+    positions = np.flatnonzero(inside)
+    return 0 if len(positions) <= limit else int(positions[len(positions) - limit])

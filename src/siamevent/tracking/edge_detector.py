@@ -15,19 +15,12 @@ from __future__ import annotations
 import numpy as np
 
 from siamevent.events import EventStream
-from siamevent.geometry import region_bounds, target_region_size
+from siamevent.geometry import pixels_in_region, target_region_size
 
 
 def region_mask(events: EventStream, cx: float, cy: float, rw: float, rh: float) -> np.ndarray:
     """Per event: does its pixel centre ``(x + 0.5, y + 0.5)`` lie in the region centred at (cx, cy)?"""
-    x0, y0, x1, y1 = region_bounds(cx, cy, rw, rh)
-    # Integer bounds on the raw uint16 coordinates avoid a float copy of every event.
-    ix0, iy0 = int(np.ceil(x0 - 0.5)), int(np.ceil(y0 - 0.5))
-    ix1, iy1 = int(np.ceil(x1 - 0.5)), int(np.ceil(y1 - 0.5))
-    if len(events) == 0 or ix1 <= max(ix0, 0) or iy1 <= max(iy0, 0):
-        return np.zeros(len(events), dtype=bool)
-    x, y = events.x, events.y
-    return (x >= max(ix0, 0)) & (x < ix1) & (y >= max(iy0, 0)) & (y < iy1)
+    return pixels_in_region(events.x, events.y, cx, cy, rw, rh)
 
 
 def count_region_events(events: EventStream, cx: float, cy: float, rw: float, rh: float) -> int:

@@ -39,7 +39,7 @@ import numpy as np
 from siamevent.crops import crop_region_events, resample, sampling_grid
 from siamevent.errors import TrackingError
 from siamevent.events import EventStream
-from siamevent.geometry import check_box, search_region_size, target_region_size
+from siamevent.geometry import check_box, density_cut, search_region_size, target_region_size
 from siamevent.tracking.base import EventTracker, TrackResult, check_timestamps
 from siamevent.tracking.config import TrackerConfig, tracker_preset
 from siamevent.tracking.edge_detector import EdgeDetector, region_mask
@@ -199,11 +199,9 @@ class SiamEventTracker(EventTracker):
             return events, t0
         scale = max(self.locator.scales)
         sw, sh = search_size[0] * scale, search_size[1] * scale
-        inside = np.flatnonzero(region_mask(events, *self._center, sw, sh))
-        limit = max(int(cap * sw * sh), 1)
-        if len(inside) <= limit:
+        start = density_cut(region_mask(events, *self._center, sw, sh), sw * sh, cap)
+        if start == 0:
             return events, t0
-        start = int(inside[len(inside) - limit])
         kept = EventStream(events.events[start:], events.width, events.height)
         return kept, max(int(kept.t_first) - 1, t0)
 

@@ -125,6 +125,9 @@ class PairConfig(StrictConfig):
     #: when set, each pair draws its search window length log-uniformly from this range
     #: instead, so the network sees the event densities of slower or faster update rates
     search_window_range_us: tuple[int, int] | None = None
+    #: cap on the search region's events per pixel, applied as the tracker's
+    #: ``TrackerConfig.max_search_density`` is (only the latest events are kept); 0 = no cap
+    max_search_density: float = 0.0
     #: the largest gap t4 - t2 between template and search
     max_gap_us: int = 100_000
     #: how far the search window may start before the template window ends (t3 >= t2 - this)
@@ -149,6 +152,8 @@ class PairConfig(StrictConfig):
                     f"PairConfig.search_window_range_us={self.search_window_range_us} must be "
                     "(low, high) with 0 < low <= high"
                 )
+        if self.max_search_density < 0:
+            raise ConfigError(f"PairConfig.max_search_density={self.max_search_density} must be >= 0")
         if self.max_overlap_us < 0:
             raise ConfigError(f"PairConfig.max_overlap_us={self.max_overlap_us} must be >= 0")
         if not 0 <= self.max_stretch < 1:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,7 +25,7 @@ import numpy as np
 from siamevent.crops import RegionEvents, crop_image, crop_region_events, region_grid
 from siamevent.errors import SequenceError
 from siamevent.events import EventStream
-from siamevent.geometry import search_region_size, target_region_size
+from siamevent.geometry import density_cut, pixels_in_region, search_region_size, target_region_size
 from siamevent.training.config import ExperimentConfig
 
 #: tries to find a pair with at least ``min_events`` events in both crops before taking the last
@@ -227,7 +228,22 @@ class PairSampler:
             else:
                 template = crop_region_events(track.events, *z_region, exemplar, t0=z_window[0], t1=t2)
             search = crop_region_events(track.events, *x_region, instance, t0=x_window[0], t1=t4)
+            search, x_window = self._cap_density(search, x_window)
         return TrainingPair(template, search, z_window, x_window, track.name)
+
+    def _cap_density(self, search: RegionEvents, window: tuple[int, int]):
+        """The tracker's density cap (``TrackerConfig.max_search_density``) on a search crop."""
+        cap = self.pairs.max_search_density
+        if cap <= 0 or len(search) == 0:
+            return search, window
+        _, _, rw, rh = search.region
+        inside = pixels_in_region(search.x + search.origin_x, search.y + search.origin_y, *search.region)
+        start = density_cut(inside, rw * rh, cap)
+        if start == 0:
+            return search, window
+        kept = dataclasses.replace(search, x=search.x[start:], y=search.y[start:],
+                                   t=search.t[start:], p=search.p[start:])
+        return kept, (max(int(kept.t[0]) - 1, window[0]), window[1])
 
     def _enough_events(self, pair: TrainingPair) -> bool:
         if self.model.representation == "frames":
