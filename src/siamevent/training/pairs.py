@@ -15,9 +15,9 @@ process or call order: resumed and distributed runs see exactly the same pairs.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import OrderedDict
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
