@@ -19,7 +19,7 @@ from siamevent.training.checkpoint import load_model, save_checkpoint
 from siamevent.training.config import ExperimentConfig, ModelConfig, preset
 from siamevent.training.losses import balanced_logistic_loss, balanced_weights, response_labels
 from siamevent.geometry import pixels_in_region
-from siamevent.training.pairs import PairSampler, TrainingPair, collate_pairs
+from siamevent.training.pairs import GeneratorSource, PairSampler, TrainingPair, collate_pairs
 
 WIDTH, HEIGHT, ROWS, ROW_US = 96, 72, 16, 20_000
 
@@ -226,6 +226,16 @@ def test_generator_source_is_reproducible():
     assert isinstance(a, TrainingPair) and len(a.search) > 0
     np.testing.assert_array_equal(a.search.t, b.search.t)
     assert a.search.region == b.search.region
+
+
+def test_scene_settings_reach_the_generator():
+    settings = {"target_size_range": [8, 48], "camera_motion_prob": 0.9, "photo_background_prob": 0.8,
+                "num_distractors_range": [2, 6], "speed_range_px_s": [40, 480],
+                "camera_speed_range_px_s": [20, 360]}
+    config = ExperimentConfig.from_dict({"train": {"scene": settings}})
+    scene = GeneratorSource(config).scene_config
+    for name, value in settings.items():
+        assert getattr(scene, name) == (tuple(value) if isinstance(value, list) else value), name
 
 
 # ------------------------------------------------------------- checkpoints

@@ -108,6 +108,10 @@ class SceneSettings(StrictConfig):
     photo_background_prob: float = 0.5
     #: how many distractor objects a scene holds, as ``SceneConfig.num_distractors_range``
     num_distractors_range: tuple[int, int] = (1, 4)
+    #: target and camera speeds (pixels per second), as ``SceneConfig.speed_range_px_s`` and
+    #: ``SceneConfig.camera_speed_range_px_s``
+    speed_range_px_s: tuple[float, float] = (20.0, 160.0)
+    camera_speed_range_px_s: tuple[float, float] = (20.0, 120.0)
 
     def __post_init__(self) -> None:
         if self.pairs_per_scene < 1:

@@ -93,6 +93,8 @@ class GeneratorSource:
             target_size_range=settings.target_size_range, camera_motion_prob=settings.camera_motion_prob,
             photo_background_prob=settings.photo_background_prob,
             num_distractors_range=settings.num_distractors_range,
+            speed_range_px_s=settings.speed_range_px_s,
+            camera_speed_range_px_s=settings.camera_speed_range_px_s,
             keep_frames=needs_frames, blur_ns=(),
         )
         self.pairs_per_scene = settings.pairs_per_scene
