@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -16,7 +17,7 @@ from siamevent.data.sequence import Sequence
 from siamevent.errors import CheckpointError, ConfigError
 from siamevent.events import EventStream
 from siamevent.training.checkpoint import load_model, save_checkpoint
-from siamevent.training.config import ExperimentConfig, ModelConfig, preset
+from siamevent.training.config import ExperimentConfig, ModelConfig, SceneSettings, preset
 from siamevent.training.losses import balanced_logistic_loss, balanced_weights, response_labels
 from siamevent.geometry import pixels_in_region
 from siamevent.training.pairs import GeneratorSource, PairSampler, TrainingPair, collate_pairs
@@ -236,6 +237,13 @@ def test_scene_settings_reach_the_generator():
     scene = GeneratorSource(config).scene_config
     for name, value in settings.items():
         assert getattr(scene, name) == (tuple(value) if isinstance(value, list) else value), name
+    # Passed-through fields keep the generator's defaults, except the two made cheaper for training.
+    from siamevent.data.generator import SceneConfig
+
+    defaults, generator = SceneSettings(), SceneConfig()
+    for field in dataclasses.fields(SceneSettings):
+        if hasattr(generator, field.name) and field.name not in ("duration_us", "render_fps"):
+            assert getattr(defaults, field.name) == getattr(generator, field.name), field.name
 
 
 # ------------------------------------------------------------- checkpoints

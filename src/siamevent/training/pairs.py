@@ -87,16 +87,11 @@ class GeneratorSource:
 
         settings = config.train.scene
         needs_frames = config.train.pairs.edge_init or config.model.representation == "frames"
-        self.scene_config = SceneConfig(
-            width=settings.width, height=settings.height, duration_us=settings.duration_us,
-            render_fps=settings.render_fps, gt_rate_hz=settings.gt_rate_hz,
-            target_size_range=settings.target_size_range, camera_motion_prob=settings.camera_motion_prob,
-            photo_background_prob=settings.photo_background_prob,
-            num_distractors_range=settings.num_distractors_range,
-            speed_range_px_s=settings.speed_range_px_s,
-            camera_speed_range_px_s=settings.camera_speed_range_px_s,
-            keep_frames=needs_frames, blur_ns=(),
-        )
+        # Every SceneSettings field that SceneConfig also has is passed on by name.
+        scene_fields = {f.name for f in dataclasses.fields(SceneConfig)}
+        shared = {f.name: getattr(settings, f.name) for f in dataclasses.fields(settings)
+                  if f.name in scene_fields}
+        self.scene_config = SceneConfig(**shared, keep_frames=needs_frames, blur_ns=())
         self.pairs_per_scene = settings.pairs_per_scene
         self.seed = config.train.seed
         self._cache: OrderedDict[int, Track] = OrderedDict()
