@@ -8,6 +8,18 @@ from __future__ import annotations
 
 import os
 
+#: quoted input (a bad line, a bad value) is cut to this many characters, so one
+#: 30 KB line in a file cannot turn an error into a 30 KB message
+QUOTE_LIMIT = 80
+
+
+def quote(text, limit: int = QUOTE_LIMIT) -> str:
+    """``repr(text)``, shortened to about ``limit`` characters with an ellipsis and the full length."""
+    text = str(text)
+    if len(text) <= limit:
+        return repr(text)
+    return f"{text[:limit]!r}... ({len(text):,} characters)"
+
 
 class SiamEventError(Exception):
     """Base class of every error siamevent raises on purpose."""
@@ -49,3 +61,7 @@ class SimulationError(SiamEventError):
 
 class TrackingError(SiamEventError):
     """The tracker was called in a way that has no sensible answer (e.g. time going backwards)."""
+
+
+class TrainingDivergedError(SiamEventError):
+    """The training loss stopped being finite; the last good checkpoint is kept."""

@@ -13,11 +13,22 @@ def register(subparsers) -> None:
             "Simulate an event camera watching INPUT (an OTB or VOT folder, an image folder "
             "with optional timestamps.txt in seconds, or a video file) and write a sequence "
             "directory: events.h5, groundtruth_rect.txt (0-based), timestamps.txt, meta.json, "
-            "frames/ and blur_8/, blur_16/."
+            "frames/ and blur_8/, blur_16/. INPUT may also be a folder of videos (each entry one "
+            "of the above): then --out is a dataset folder with one sequence per video, videos "
+            "already complete are skipped, and --workers simulates several at once."
         ),
     )
-    parser.add_argument("input", metavar="INPUT", help="OTB/VOT folder, image folder or video file")
-    parser.add_argument("--out", required=True, metavar="SEQ_DIR", help="sequence directory to write")
+    parser.add_argument(
+        "input", metavar="INPUT", help="OTB/VOT folder, image folder, video file, or a folder of these"
+    )
+    parser.add_argument(
+        "--out", required=True, metavar="SEQ_DIR",
+        help="sequence directory to write (for a folder of videos: the dataset folder)",
+    )
+    parser.add_argument(
+        "--workers", type=int, default=1, metavar="N",
+        help="videos simulated at once, for a folder of videos (default 1)",
+    )
     parser.add_argument(
         "--threshold", type=float, default=0.15, metavar="C",
         help="contrast threshold in log intensity, ON and OFF (default 0.15, as in the paper)",
@@ -48,7 +59,10 @@ def register(subparsers) -> None:
         "(ignored when the folder has timestamps.txt; default 30)",
     )
     parser.add_argument("--no-blur", action="store_true", help="do not write the blur_8/ and blur_16/ frames")
-    parser.add_argument("--overwrite", action="store_true", help="replace SEQ_DIR if it exists")
+    parser.add_argument(
+        "--overwrite", action="store_true",
+        help="replace SEQ_DIR if it exists (for a folder of videos: re-simulate complete videos too)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -56,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from siamevent.data.inputs import load_video_input
+    from siamevent.data.simulate_folder import is_video_collection
     from siamevent.data.simulate_sequence import simulate_to_sequence
     from siamevent.simulator import SimulatorConfig
 
@@ -67,6 +82,8 @@ def run(args: argparse.Namespace) -> int:
         shot_noise_rate_hz=args.noise_rate,
         seed=args.seed,
     )
+    if is_video_collection(args.input):
+        return run_folder(args, config)
     start = time.perf_counter()
     video_input = load_video_input(args.input, fps=args.fps)
     sequence = simulate_to_sequence(
@@ -85,3 +102,29 @@ def run(args: argparse.Namespace) -> int:
         f"{meta['fps']:g} fps, {upsampled}), {meta['num_events']} events, {seconds:.1f} s"
     )
     return 0
+
+
+def run_folder(args: argparse.Namespace, config) -> int:
+    import sys
+
+    from siamevent.data.simulate_folder import simulate_folder
+
+    report = simulate_folder(
+        args.input, args.out, config, fps=args.fps,
+        upsample_fps=0 if args.no_upsample else args.upsample_fps,
+        blur_ns=() if args.no_blur else (8, 16), workers=args.workers, overwrite=args.overwrite,
+    )
+    for path in report.removed_staging:
+        print(f"removed {path} (staging left by an interrupted run)")
+    print(f"{'video':<28} {'status':>9} {'frames':>6} {'events':>12} {'seconds':>8}")
+    for r in report.results:
+        print(f"{r.name:<28} {r.status:>9} {r.num_frames:>6} {r.num_events:>12,} {r.seconds:>8.1f}")
+    for r in report.results:
+        if r.status == "failed":
+            print(f"siamevent simulate: error: {r.name}: {r.error}", file=sys.stderr)
+    print(
+        f"{args.out}: {report.count('simulated')} simulated, {report.count('skipped')} already complete, "
+        f"{report.count('failed')} failed; {report.num_events:,} events, {report.seconds:.1f} s, "
+        f"{report.disk_bytes / 2**30:.2f} GiB on disk"
+    )
+    return 1 if report.count("failed") else 0

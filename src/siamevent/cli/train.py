@@ -16,6 +16,16 @@ def register(subparsers) -> None:
                                           "default with --resume: OUT/config.json")
     parser.add_argument("--out", required=True, help="run directory (checkpoints, config.json, train_log.jsonl)")
     parser.add_argument("--data", help="dataset directory of sequence dirs (default: procedural scenes)")
+    parser.add_argument("--split", metavar="NAME",
+                        help="train only on split NAME of DATA/splits.json (e.g. train)")
+    parser.add_argument("--val", metavar="DIR",
+                        help="validation dataset: tracked every --val-every steps with the tracker the run "
+                             "ships; its success score is logged and picks OUT/best.pt")
+    parser.add_argument("--val-split", metavar="NAME", help="only split NAME of DIR/splits.json (e.g. val)")
+    parser.add_argument("--val-every", type=int, metavar="N", help="validate every N steps (default 200)")
+    parser.add_argument("--init-backbone", metavar="CHECKPOINT",
+                        help="start from this checkpoint's backbone and head even if its input differs "
+                             "(e.g. the SiamFC frames weights for an event network)")
     parser.add_argument("--init-weights", metavar="CHECKPOINT",
                         help="fine-tune: start from this checkpoint's weights (e.g. the shipped "
                              "siamevent/weights/fast/model.pt); the model configs must match")
@@ -51,13 +61,31 @@ def build_config(args: argparse.Namespace):
         config = config.with_overrides(overrides)
     if args.data:
         config = config.replace(train=config.train.replace(source="dataset", data_dir=str(args.data)))
+    changes = {}
     if args.init_weights:
-        config = config.replace(train=config.train.replace(init_weights=str(args.init_weights)))
+        changes["init_weights"] = str(args.init_weights)
+    if args.init_backbone:
+        changes["init_backbone"] = str(args.init_backbone)
+    if args.split:
+        if not args.data and config.train.source != "dataset":
+            raise ConfigError("--split NAME needs --data DIR (the dataset whose splits.json names the split)")
+        changes["data_split"] = args.split
+    if args.val:
+        changes["val_dir"] = str(args.val)
+    if args.val_split:
+        if not (args.val or config.train.val_dir):
+            raise ConfigError("--val-split NAME needs --val DIR")
+        changes["val_split"] = args.val_split
+    if args.val_every is not None:
+        changes["val_every_steps"] = args.val_every
+    if changes:
+        config = config.replace(train=config.train.replace(**changes))
     return config
 
 
 def run(args: argparse.Namespace) -> int:
     import os
+    from pathlib import Path
 
     from siamevent.training.trainer import train
 
@@ -67,4 +95,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"trained {summary['steps']} steps ({summary['steps_per_s']:.3f} steps/s this run, "
               f"{summary['world_size']} process(es) on {summary['device']}); "
               f"final loss {summary['final_loss']:.4f}; model: {summary['model']}")
+        if summary["best_val_step"] is not None:
+            print(f"best validation success {summary['best_val_success']:.4f} at step "
+                  f"{summary['best_val_step']}: {Path(args.out) / 'best.pt'}")
     return 0

@@ -26,10 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from siamevent.errors import SequenceError
+from siamevent.errors import SequenceError, quote
 from siamevent.io_utils import atomic_write_text
 
 EVENTS_FILE = "events.h5"
+#: optional file of a dataset directory: {"train": [names], "val": [names], ...}
+SPLITS_FILE = "splits.json"
 GT_FILE = "groundtruth_rect.txt"
 TIMESTAMPS_FILE = "timestamps.txt"
 META_FILE = "meta.json"
@@ -47,7 +49,7 @@ def read_boxes(path: str | os.PathLike) -> np.ndarray:
     if not path.is_file():
         raise SequenceError(f"{path}: box file not found")
     rows = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(_read_text(path).splitlines(), 1):
         line = line.strip()
         if not line:
             continue
@@ -55,7 +57,7 @@ def read_boxes(path: str | os.PathLike) -> np.ndarray:
         try:
             values = [float(v) for v in parts]
         except ValueError as exc:
-            raise SequenceError(f"{path}:{lineno}: non-numeric box value in {line!r}") from exc
+            raise SequenceError(f"{path}:{lineno}: non-numeric box value in {quote(line)}") from exc
         if len(values) != 4:
             raise SequenceError(f"{path}:{lineno}: expected 4 values x,y,w,h, got {len(values)}")
         rows.append(values)
@@ -76,25 +78,40 @@ def read_timestamps_us(path: str | os.PathLike) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise SequenceError(f"{path}: timestamp file not found")
-    values = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    values, line_numbers = [], []
+    for lineno, line in enumerate(_read_text(path).splitlines(), 1):
         line = line.strip()
         if not line:
             continue
         try:
             value = float(line.split(",")[0].split()[0])
         except ValueError as exc:
-            raise SequenceError(f"{path}:{lineno}: non-numeric timestamp {line!r}") from exc
+            raise SequenceError(f"{path}:{lineno}: non-numeric timestamp {quote(line)}; expected integer us") from exc
         if not np.isfinite(value):
-            raise SequenceError(f"{path}:{lineno}: non-finite timestamp {line!r}")
+            raise SequenceError(f"{path}:{lineno}: non-finite timestamp {quote(line)}; expected integer us")
+        if abs(value) >= 2.0**63:
+            raise SequenceError(
+                f"{path}:{lineno}: timestamp {value:g} us is beyond the int64 range (+-9.2e18 us); expected integer us"
+            )
         values.append(int(round(value)))
+        line_numbers.append(lineno)
+    if not values:
+        raise SequenceError(f"{path}: no timestamps in file; expected one integer time in us per line")
     ts = np.array(values, dtype=np.int64)
     if len(ts) > 1 and np.any(np.diff(ts) <= 0):
         bad = int(np.flatnonzero(np.diff(ts) <= 0)[0]) + 1
+        # name the file's own line: blank lines are skipped, so the value index is not the line
         raise SequenceError(
-            f"{path}:{bad + 1}: timestamps must increase ({ts[bad - 1]} -> {ts[bad]} us)"
+            f"{path}:{line_numbers[bad]}: timestamps must increase ({ts[bad - 1]} -> {ts[bad]} us)"
         )
     return ts
+
+
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise SequenceError(f"{path}: not a text file (byte {exc.start} is not UTF-8); check the path") from exc
 
 
 def write_timestamps_us(path: str | os.PathLike, timestamps) -> None:
@@ -214,12 +231,16 @@ class Sequence:
         """Write a sequence directory atomically (into a temp dir, then rename).
 
         ``extra_writer(tmp_dir)`` may add frames or blurred frames before the rename.
+        With ``overwrite`` an existing *sequence* is replaced (anything else is refused):
+        the old directory is renamed aside, the new one renamed in, then the old one
+        deleted, so a process killed at any moment leaves the old sequence or the new
+        one whole at ``path`` (see :func:`recover_replaced` for the moment between the renames).
         """
         from siamevent.events.io import write_events
 
         path = Path(path)
-        if path.exists() and not overwrite:
-            raise SequenceError(f"{path}: already exists; pass overwrite=True (CLI: --overwrite)")
+        recover_replaced(path)
+        check_replaceable(path, overwrite)
         gt = np.asarray(groundtruth, dtype=np.float64).reshape(-1, 4)
         ts = np.asarray(timestamps_us, dtype=np.int64)
         if len(gt) != len(ts):
@@ -234,13 +255,103 @@ class Sequence:
             atomic_write_text(tmp / META_FILE, json.dumps(meta, indent=2) + "\n")
             if extra_writer is not None:
                 extra_writer(tmp)
-            if path.exists():
-                shutil.rmtree(path)
-            os.replace(tmp, path)
+            replace_directory(tmp, path)
         finally:
             if tmp.exists():
                 shutil.rmtree(tmp)
         return cls(path)
+
+
+#: infix of the folder an old sequence is renamed to while its replacement is renamed in
+REPLACED_INFIX = ".replaced."
+
+
+def _replaced_dirs(path: Path) -> list[Path]:
+    import glob
+
+    if not path.parent.is_dir():
+        return []
+    pattern = f".{glob.escape(path.name)}{REPLACED_INFIX}*"
+    return sorted((d for d in path.parent.glob(pattern) if d.is_dir()), key=lambda d: d.stat().st_mtime)
+
+
+def replace_directory(new: Path, path: Path) -> None:
+    """Put directory ``new`` at ``path``; an existing ``path`` is renamed aside first, deleted last.
+
+    ``rmtree(path)`` then rename would leave, if killed half way, a half-deleted old
+    directory that still looks like a sequence. Renames are atomic, so at every moment
+    ``path`` is the old directory, nothing (the old one whole beside it, restored by
+    :func:`recover_replaced`), or the new directory.
+    """
+    if not path.exists():
+        os.replace(new, path)
+        return
+    aside = Path(tempfile.mkdtemp(prefix=f".{path.name}{REPLACED_INFIX}", dir=path.parent))
+    os.replace(path, aside)  # onto the empty folder mkdtemp made, which rename may replace
+    os.replace(new, path)
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+def recover_replaced(path: str | os.PathLike) -> list[Path]:
+    """Finish a replacement that a killed process left half done; return what was restored or removed.
+
+    If ``path`` is missing and an old copy was renamed aside, it is renamed back (the
+    old sequence is whole). If ``path`` exists, the replacement was complete and the
+    aside copies are deleted.
+    """
+    path = Path(path)
+    asides = _replaced_dirs(path)
+    handled = []
+    if asides and not path.exists():
+        newest = asides.pop()
+        os.replace(newest, path)
+        handled.append(newest)
+    for aside in asides:
+        shutil.rmtree(aside, ignore_errors=True)
+        handled.append(aside)
+    return handled
+
+
+def is_replaceable_sequence(path: Path) -> bool:
+    """True for a directory siamevent wrote as a sequence: events, GT, timestamps and meta.json.
+
+    An OTB folder has ``groundtruth_rect.txt`` and often a ``meta.json`` too, so those
+    two alone do not make a directory safe to delete.
+    """
+    return path.is_dir() and all((path / name).is_file() for name in (EVENTS_FILE, GT_FILE, TIMESTAMPS_FILE, META_FILE))
+
+
+def check_replaceable(path: Path, overwrite: bool) -> None:
+    """Refuse to touch ``path`` unless it is absent, an empty directory, or (with overwrite) a sequence."""
+    if not path.exists() and not path.is_symlink():
+        return
+    if path.is_dir() and not path.is_symlink() and not any(path.iterdir()):
+        return  # an empty folder holds nothing to lose
+    if not overwrite:
+        raise SequenceError(f"{path}: already exists; pass overwrite=True (CLI: --overwrite) to replace it")
+    if path.is_symlink() or not path.is_dir():
+        raise SequenceError(f"{path}: exists and is not a directory; overwrite replaces sequence directories only")
+    if not is_replaceable_sequence(path):
+        found = sorted(p.name for p in path.iterdir())[:5]
+        raise SequenceError(
+            f"{path}: is not a siamevent sequence (it lacks one of {EVENTS_FILE}, {GT_FILE}, {TIMESTAMPS_FILE}, "
+            f"{META_FILE}; it holds {found}...), so overwrite will not delete it; choose another output path"
+        )
+
+
+def read_split(dataset_dir: str | os.PathLike, split: str) -> list[str]:
+    """The sequence names of ``split`` in ``dataset_dir/splits.json`` (``{"train": [...], "val": [...]}``)."""
+    path = Path(dataset_dir) / SPLITS_FILE
+    if not path.is_file():
+        raise SequenceError(f"{path}: not found; a split needs a {SPLITS_FILE} naming the sequences of each split")
+    try:
+        splits = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise SequenceError(f"{path}: unreadable JSON ({exc}); fix or remove it") from exc
+    if not isinstance(splits, dict) or split not in splits or not isinstance(splits[split], list):
+        known = sorted(splits) if isinstance(splits, dict) else []
+        raise SequenceError(f"{path}: no split {split!r}; the file has {known}")
+    return [str(name) for name in splits[split]]
 
 
 def is_sequence_dir(path: str | os.PathLike) -> bool:
@@ -251,13 +362,23 @@ def is_sequence_dir(path: str | os.PathLike) -> bool:
 class Dataset:
     """A directory of sequence directories, sorted by name."""
 
-    def __init__(self, path: str | os.PathLike):
+    def __init__(self, path: str | os.PathLike, split: str | None = None):
         self.path = Path(path)
         if not self.path.is_dir():
             raise SequenceError(f"{self.path}: dataset directory not found")
         self.sequence_dirs = sorted(p for p in self.path.iterdir() if p.is_dir() and is_sequence_dir(p))
         if not self.sequence_dirs:
             raise SequenceError(f"{self.path}: holds no sequence directories (none has {GT_FILE} and {META_FILE})")
+        self.split = split
+        if split is not None:
+            names = read_split(self.path, split)
+            missing = sorted(set(names) - {p.name for p in self.sequence_dirs})
+            if missing:
+                raise SequenceError(
+                    f"{self.path / SPLITS_FILE}: split {split!r} names sequences that are not here: "
+                    f"{', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''}; simulate them first"
+                )
+            self.sequence_dirs = [p for p in self.sequence_dirs if p.name in set(names)]
 
     def __len__(self) -> int:
         return len(self.sequence_dirs)

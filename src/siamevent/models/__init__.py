@@ -3,6 +3,6 @@
 from siamevent.models.backbone import AlexNetBN
 from siamevent.models.head import XCorrHead, cross_correlate
 from siamevent.models.siamese import SiamEventNet
-from siamevent.training.config import ModelConfig
+from siamevent.models.config import ModelConfig
 
 __all__ = ["AlexNetBN", "ModelConfig", "SiamEventNet", "XCorrHead", "cross_correlate"]

@@ -13,9 +13,24 @@ from torch import nn
 
 from siamevent.models.backbone import AlexNetBN
 from siamevent.models.head import XCorrHead
-from siamevent.training.config import ModelConfig
+from siamevent.models.config import ModelConfig
 
 FRAME_CHANNELS = 3
+#: pixels whose absolute value is at most this count as empty in the "mean" normalisation
+EMPTY_PIXEL = 1e-6
+
+
+def normalize_crops(x: torch.Tensor, mode: str) -> torch.Tensor:
+    """Rescale event crops ``(B, C, S, S)`` per ``ModelConfig.input_norm``."""
+    if mode == "none":
+        return x
+    if mode == "log":
+        return torch.sign(x) * torch.log1p(x.abs())
+    magnitude = x.abs()
+    occupied = (magnitude.sum(dim=1, keepdim=True) > EMPTY_PIXEL).to(x.dtype)
+    pixels = occupied.sum(dim=(1, 2, 3), keepdim=True).clamp_min(1.0)
+    mean = magnitude.sum(dim=(1, 2, 3), keepdim=True) / (pixels * x.shape[1])
+    return x / mean.clamp_min(EMPTY_PIXEL)
 
 
 class SiamEventNet(nn.Module):
@@ -47,7 +62,7 @@ class SiamEventNet(nn.Module):
             raise ValueError(
                 f"expected crops of shape (B, {self.in_channels}, S, S), got {tuple(x.shape)}"
             )
-        return self.backbone(x)
+        return self.backbone(normalize_crops(x, self.config.input_norm))
 
     def correlate(self, zf: torch.Tensor, xf: torch.Tensor) -> torch.Tensor:
         """Response ``(B, 1, R, R)`` of template features against search features."""

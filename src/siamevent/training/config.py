@@ -24,69 +24,10 @@ from typing import Literal
 
 from siamevent.config import StrictConfig
 from siamevent.errors import ConfigError
+from siamevent.models.config import TOTAL_STRIDE, ModelConfig, Representation, feature_size
 
-Representation = Literal["est", "count1", "count2", "voxel2", "frames"]
-
-#: AlexNet's total stride: one response cell is 8 crop pixels.
-TOTAL_STRIDE = 8
-
-
-def feature_size(crop_size: int) -> int:
-    """Side of the conv5 feature map of a ``crop_size`` input (valid convolutions, no padding)."""
-    size = (crop_size - 11) // 2 + 1  # conv1 11/2
-    size = (size - 3) // 2 + 1  # pool 3/2
-    size = size - 4  # conv2 5x5
-    size = (size - 3) // 2 + 1  # pool 3/2
-    return size - 6  # conv3, conv4, conv5: 3x3 each
-
-
-def _check_crop_sizes(exemplar: int, instance: int) -> None:
-    for name, size in (("exemplar_size", exemplar), ("instance_size", instance)):
-        if size % TOTAL_STRIDE != 7 or feature_size(size) < 1:
-            raise ConfigError(
-                f"ModelConfig.{name}={size}: crop sizes must be 8k+7 with k >= 10 "
-                "(e.g. 87, 111, 127, 223, 255) so that every layer divides evenly"
-            )
-    if instance <= exemplar:
-        raise ConfigError(
-            f"ModelConfig.instance_size={instance} must exceed exemplar_size={exemplar}"
-        )
-
-
-@dataclasses.dataclass(frozen=True)
-class ModelConfig(StrictConfig):
-    """The network: representation, crop sizes, backbone width and head."""
-
-    representation: Representation = "est"
-    #: time bins B of the representation (EST gives 2B channels)
-    bins: int = 9
-    exemplar_size: int = 127
-    instance_size: int = 255
-    #: multiplies every backbone channel count (1.0 = SiamFC's AlexNet)
-    width_mult: float = 1.0
-    #: initial value of the response scale (SiamFC's 0.001)
-    head_scale: float = 0.001
-    #: learn the response scale and bias (SiamFC's original "adjust" layer) or keep them fixed
-    head_learnable: bool = True
-
-    def __post_init__(self) -> None:
-        _check_crop_sizes(self.exemplar_size, self.instance_size)
-        if self.bins < 1:
-            raise ConfigError(f"ModelConfig.bins={self.bins} must be at least 1")
-        if not 0.0 < self.width_mult <= 4.0:
-            raise ConfigError(f"ModelConfig.width_mult={self.width_mult} must lie in (0, 4]")
-        if self.head_scale <= 0:
-            raise ConfigError(f"ModelConfig.head_scale={self.head_scale} must be positive")
-
-    @property
-    def response_size(self) -> int:
-        """Side of the response map (17 for 127 / 255)."""
-        return feature_size(self.instance_size) - feature_size(self.exemplar_size) + 1
-
-    @property
-    def total_stride(self) -> int:
-        return TOTAL_STRIDE
-
+__all__ = ["TOTAL_STRIDE", "ExperimentConfig", "ModelConfig", "PairConfig", "Representation", "SceneSettings",
+           "TrainConfig", "feature_size", "load_experiment_config", "preset"]
 
 @dataclasses.dataclass(frozen=True)
 class SceneSettings(StrictConfig):
@@ -129,6 +70,9 @@ class PairConfig(StrictConfig):
     #: when set, each pair draws its search window length log-uniformly from this range
     #: instead, so the network sees the event densities of slower or faster update rates
     search_window_range_us: tuple[int, int] | None = None
+    #: search events are those the tracker's update at the search row sees: the GT interval
+    #: (t_{k-1}, t_k] before it (33 ms at 30 fps, 100 ms at 10 fps), instead of a fixed window
+    search_window_gt_interval: bool = False
     #: cap on the search region's events per pixel, applied as the tracker's
     #: ``TrackerConfig.max_search_density`` is (only the latest events are kept); 0 = no cap
     max_search_density: float = 0.0
@@ -184,6 +128,20 @@ class TrainConfig(StrictConfig):
     #: "generator" renders procedural scenes on the fly; "dataset" reads sequence dirs (--data)
     source: Literal["generator", "dataset"] = "generator"
     data_dir: str | None = None
+    #: train only on this split of ``data_dir/splits.json`` (e.g. "train"); None = every sequence
+    data_split: str | None = None
+    #: validation: sequences tracked every ``val_every_steps`` steps with the tracker preset
+    #: ``val_tracker``; their success score picks ``best.pt`` (CLI: --val DIR, --val-split).
+    #: None uses the preset each network ships with: "fast" for SiamEvent (``siamevent track``),
+    #: "paper" (3 scales) for the SiamFC frames baseline (``siamevent evaluate --trackers siamfc``)
+    val_dir: str | None = None
+    val_split: str | None = None
+    val_every_steps: int = 200
+    val_tracker: Literal["fast", "paper"] | None = None
+    #: start the backbone and head from this checkpoint even if its input differs (e.g. the
+    #: SiamFC frames network for an event network): every tensor of matching shape is copied,
+    #: and conv1 of another input width gets the checkpoint's filters averaged over its input channels
+    init_backbone: str | None = None
     #: start from the weights of this checkpoint (fine-tuning); its model config must match
     init_weights: str | None = None
     scene: SceneSettings = dataclasses.field(default_factory=SceneSettings)
@@ -194,7 +152,7 @@ class TrainConfig(StrictConfig):
     device: Literal["auto", "cpu", "cuda"] = "auto"
 
     def __post_init__(self) -> None:
-        for name in ("epochs", "epoch_size", "batch_size", "checkpoint_every_steps"):
+        for name in ("epochs", "epoch_size", "batch_size", "checkpoint_every_steps", "val_every_steps"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"TrainConfig.{name}={getattr(self, name)} must be at least 1")
         if not 0 < self.lr_final <= self.lr_initial:
@@ -203,6 +161,8 @@ class TrainConfig(StrictConfig):
             )
         if self.source == "dataset" and not self.data_dir:
             raise ConfigError("TrainConfig.source='dataset' needs data_dir (CLI: --data DIR)")
+        if self.init_weights and self.init_backbone:
+            raise ConfigError("TrainConfig: give init_weights or init_backbone, not both")
 
     def learning_rate(self, epoch: int) -> float:
         """siamfc-pytorch's exponential decay: lr_initial at epoch 0, lr_final at the last epoch."""

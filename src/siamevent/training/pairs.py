@@ -32,6 +32,8 @@ from siamevent.training.config import ExperimentConfig
 MAX_ATTEMPTS = 20
 #: procedural scenes kept in memory per process (consecutive pair indices share a scene)
 SCENE_CACHE_SIZE = 2
+#: edge-initialised templates kept per process (one per GT row; a few thousand events each)
+EDGE_CACHE_SIZE = 20_000
 
 
 @dataclass(frozen=True)
@@ -60,18 +62,24 @@ class Track:
 
 
 class _FrameFiles:
-    """Lazily read frames of a sequence directory, one per GT row."""
+    """Frames of a sequence directory, one per GT row, decoded on first use and then kept.
+
+    Training revisits every frame many times; decoding a JPEG costs more than the crop.
+    """
 
     def __init__(self, paths):
         self.paths = list(paths)
+        self._decoded: dict[int, np.ndarray] = {}
 
     def __getitem__(self, row: int) -> np.ndarray:
         import cv2
 
-        image = cv2.imread(str(self.paths[row]), cv2.IMREAD_COLOR)
-        if image is None:
-            raise SequenceError(f"{self.paths[row]}: unreadable image")
-        return image
+        if row not in self._decoded:
+            image = cv2.imread(str(self.paths[row]), cv2.IMREAD_COLOR)
+            if image is None:
+                raise SequenceError(f"{self.paths[row]}: unreadable image")
+            self._decoded[row] = image
+        return self._decoded[row]
 
 
 def derive_seed(*words: int) -> int:
@@ -109,35 +117,37 @@ class GeneratorSource:
 
 
 class DatasetSource:
-    """Sequence directories on disk (``Dataset(dir)``); pair ``i`` draws its sequence at random."""
+    """Sequence directories on disk (``Dataset(dir, split)``); pair ``i`` draws its sequence at random.
 
-    def __init__(self, config: ExperimentConfig, data_dir):
+    Each sequence is read once, on its first pair, and then held in memory (events,
+    boxes, decoded frames): pairs draw sequences at random, so any smaller cache
+    would reload a whole ``events.h5`` for most pairs.
+    """
+
+    def __init__(self, config: ExperimentConfig, data_dir, split: str | None = None):
         from siamevent.data.sequence import Dataset
 
-        self.dataset = Dataset(data_dir)
+        self.dataset = Dataset(data_dir, split=split)
         self.needs_frames = config.train.pairs.edge_init or config.model.representation == "frames"
         self.strict_frames = config.model.representation == "frames"
-        self._cache: OrderedDict[int, Track] = OrderedDict()
-        self._cache_size = 8
+        self._tracks: dict[int, Track] = {}
 
     def track_for(self, epoch: int, index: int, rng: np.random.Generator) -> Track:
         key = int(rng.integers(len(self.dataset)))
-        if key not in self._cache:
+        if key not in self._tracks:
             sequence = self.dataset[key]
             frames = None
             if self.needs_frames and (sequence.has_frames or self.strict_frames):
                 frames = _FrameFiles(sequence.frame_paths())
             events = None if self.strict_frames else sequence.events()
-            self._cache[key] = Track(sequence.path.name, events, sequence.groundtruth,
-                                     sequence.timestamps_us, frames)
-            while len(self._cache) > self._cache_size:
-                self._cache.popitem(last=False)
-        return self._cache[key]
+            self._tracks[key] = Track(sequence.path.name, events, sequence.groundtruth,
+                                      sequence.timestamps_us, frames)
+        return self._tracks[key]
 
 
 def make_source(config: ExperimentConfig):
     if config.train.source == "dataset":
-        return DatasetSource(config, config.train.data_dir)
+        return DatasetSource(config, config.train.data_dir, config.train.data_split)
     return GeneratorSource(config)
 
 
@@ -149,6 +159,7 @@ class PairSampler:
         self.pairs = config.train.pairs
         self.model = config.model
         self.source = source if source is not None else make_source(config)
+        self._edge_cache: OrderedDict[tuple[str, int], EventStream] = OrderedDict()
 
     def pair(self, epoch: int, index: int) -> TrainingPair:
         rng = np.random.default_rng(derive_seed(self.config.train.seed, 0, epoch, index))
@@ -186,7 +197,10 @@ class PairSampler:
         template_row = int(rows[rng.integers(len(rows))])
         t2 = int(ts[template_row])
         gap = ts[rows] - t2
-        search_start = ts[rows] - search_us
+        if self.pairs.search_window_gt_interval:
+            search_start = ts[np.maximum(rows - 1, 0)]
+        else:
+            search_start = ts[rows] - search_us
         allowed = rows[(gap > 0) & (gap <= self.pairs.max_gap_us)
                        & (search_start >= t2 - self.pairs.max_overlap_us)]
         if not len(allowed):
@@ -213,20 +227,48 @@ class PairSampler:
         x_region = self._augmented_region(track.boxes[search_row], instance, True, rng)
         t2, t4 = int(track.timestamps_us[template_row]), int(track.timestamps_us[search_row])
         z_window = (t2 - self.pairs.template_window_us, t2)
-        x_window = (t4 - search_us, t4)
+        if self.pairs.search_window_gt_interval:
+            # The tracker's update at row k sees (t_{k-1}, t_k] and normalises time over it.
+            x_window = (int(track.timestamps_us[search_row - 1]), t4)
+            search_from = x_window[0] + 1
+        else:
+            x_window = (t4 - search_us, t4)
+            search_from = x_window[0]
         if self.model.representation == "frames":
             template = _image_crop(track.frame(template_row), z_region, exemplar)
             search = _image_crop(track.frame(search_row), x_region, instance)
         else:
             frame = track.frame(template_row) if self.pairs.edge_init else None
             if frame is not None:
-                template = _edge_init_region(frame, track.boxes[template_row], t2,
-                                             self.pairs.template_window_us, z_region, exemplar)
+                edges = self._edge_events(track, template_row, frame, t2)
+                template = crop_region_events(edges, *z_region, exemplar)
             else:
                 template = crop_region_events(track.events, *z_region, exemplar, t0=z_window[0], t1=t2)
-            search = crop_region_events(track.events, *x_region, instance, t0=x_window[0], t1=t4)
+            search = crop_region_events(track.events, *x_region, instance, t0=search_from, t1=t4)
             search, x_window = self._cap_density(search, x_window)
         return TrainingPair(template, search, z_window, x_window, track.name)
+
+    def _edge_events(self, track: Track, row: int, frame: np.ndarray, t_us: int) -> EventStream:
+        """The edge initialisation of GT row ``row``, over every region augmentation can draw.
+
+        It depends only on the frame, the box and the window, so it is simulated once per
+        row and kept (at most ``EDGE_CACHE_SIZE`` rows): augmentation only moves the crop.
+        """
+        key = (track.name, row)
+        cached = self._edge_cache.get(key)
+        if cached is None:
+            box = track.boxes[row]
+            x, y, w, h = (float(v) for v in box)
+            rw, rh = target_region_size(w, h)
+            # The largest stretch, plus the largest shift in sensor pixels, on each side.
+            grow = (1.0 + self.pairs.max_stretch) * (1.0 + 2.0 * self.pairs.max_shift_px / self.model.exemplar_size)
+            region = (x + w / 2.0, y + h / 2.0, rw * grow + 2.0, rh * grow + 2.0)
+            cached = _edge_init_events(frame, box, t_us, self.pairs.template_window_us, region,
+                                       self.model.exemplar_size)
+            self._edge_cache[key] = cached
+            while len(self._edge_cache) > EDGE_CACHE_SIZE:
+                self._edge_cache.popitem(last=False)
+        return cached
 
     def _cap_density(self, search: RegionEvents, window: tuple[int, int]):
         """The tracker's density cap (``TrackerConfig.max_search_density``) on a search crop."""
@@ -255,11 +297,12 @@ def _image_crop(frame: np.ndarray | None, region, out_size: int) -> np.ndarray:
     return np.ascontiguousarray(np.moveaxis(crop, -1, 0), dtype=np.float32)
 
 
-def _edge_init_region(frame: np.ndarray, box, t_us: int, duration_us: int, region, out_size: int) -> RegionEvents:
+def _edge_init_events(frame: np.ndarray, box, t_us: int, duration_us: int, region, out_size: int) -> EventStream:
     """Target edge initialisation (paper Sec. 3.4) simulated on the region's part of the frame only.
 
     The virtual camera moves by 0.01 (w + h) per step, so a margin a little larger
     than that keeps the sub-image's own borders from firing inside the region.
+    The events come back in sensor coordinates.
     """
     from siamevent.simulator import target_edge_events
 
@@ -272,8 +315,7 @@ def _edge_init_region(frame: np.ndarray, box, t_us: int, duration_us: int, regio
     events = local.events.copy()
     events["x"] += x0
     events["y"] += y0
-    stream = EventStream(events, width, height)
-    return crop_region_events(stream, *region, out_size)
+    return EventStream(events, width, height)
 
 
 def collate_pairs(pairs: list[TrainingPair]) -> dict:

@@ -5,7 +5,9 @@ Run directory layout::
     config.json        the ExperimentConfig (beside every checkpoint)
     last.pt            resume checkpoint (model, optimizer, step, RNG), rewritten atomically
     model.pt           final weights + config, for ``load_model`` / the tracker
-    train_log.jsonl    one line per step: epoch, step, loss, lr, time
+    best.pt            (with validation) the weights of the best validation success so far
+    train_log.jsonl    one line per step: epoch, step, loss, lr, time (+ val_success,
+                       val_sequences, val_seconds on the steps that validated)
 
 Resume is exact: pairs depend only on ``(seed, epoch, index)``, the learning
 rate only on the epoch, and the checkpoint holds the model, the momentum
@@ -25,7 +27,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from siamevent.errors import CheckpointError, ConfigError
+from siamevent.errors import CheckpointError, ConfigError, TrainingDivergedError
 from siamevent.io_utils import atomic_write_text
 from siamevent.training.checkpoint import config_differences, load_weights, read_checkpoint, save_checkpoint
 from siamevent.training.config import ExperimentConfig
@@ -42,8 +44,10 @@ from siamevent.training.pairs import PairDataset, collate_pairs, derive_seed
 LOG_FILE = "train_log.jsonl"
 RESUME_FILE = "last.pt"
 FINAL_FILE = "model.pt"
+BEST_FILE = "best.pt"
 #: train-config fields a resumed run may change without breaking exactness
-RESUMABLE_CHANGES = ("epochs", "checkpoint_every_steps", "num_workers", "num_threads", "device")
+RESUMABLE_CHANGES = ("epochs", "checkpoint_every_steps", "num_workers", "num_threads", "device",
+                     "val_dir", "val_split", "val_every_steps")
 
 
 class PairForward(nn.Module):
@@ -117,6 +121,28 @@ def _load_initial_weights(net: nn.Module, config: ExperimentConfig, path: str) -
     load_weights(net, payload["model"], str(path))
 
 
+def _load_backbone(net: nn.Module, path: str) -> list[str]:
+    """Copy every tensor of checkpoint ``path`` whose name and shape match ``net``'s; conv1 of
+    another input width gets the checkpoint's filters averaged over their input channels,
+    repeated on each of ``net``'s, so any input starts from the same spatial filters.
+    Returns the names of the tensors left at their fresh initialisation."""
+    payload = read_checkpoint(path)
+    source = payload["model"]
+    state = net.state_dict()
+    kept_fresh = []
+    for name, tensor in state.items():
+        if name in source and source[name].shape == tensor.shape:
+            state[name] = source[name].clone()
+        elif (name in source and tensor.ndim == 4 and source[name].ndim == 4
+              and source[name].shape[0] == tensor.shape[0] and source[name].shape[2:] == tensor.shape[2:]):
+            mean_filter = source[name].mean(dim=1, keepdim=True)
+            state[name] = mean_filter.expand_as(tensor).clone() / tensor.shape[1] * source[name].shape[1]
+        else:
+            kept_fresh.append(name)
+    net.load_state_dict(state)
+    return kept_fresh
+
+
 def _truncate_log(path: Path, last_step: int) -> None:
     """Drop log lines written after the checkpoint a resumed run restarts from."""
     if not path.is_file():
@@ -126,12 +152,15 @@ def _truncate_log(path: Path, last_step: int) -> None:
     atomic_write_text(path, "".join(line + "\n" for line in kept))
 
 
-def _trainer_state(epoch: int, step_in_epoch: int, global_step: int, elapsed: float) -> dict:
+def _trainer_state(epoch: int, step_in_epoch: int, global_step: int, elapsed: float,
+                   best_val: float, best_step: int) -> dict:
     state = {
         "epoch": epoch,
         "step_in_epoch": step_in_epoch,
         "global_step": global_step,
         "elapsed_s": elapsed,
+        "best_val_success": best_val,
+        "best_val_step": best_step,
         "torch_rng": torch.get_rng_state(),
     }
     if torch.cuda.is_available():
@@ -161,6 +190,7 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
         optimizer = torch.optim.SGD(net.parameters(), lr=train_cfg.lr_initial, momentum=train_cfg.momentum,
                                     weight_decay=train_cfg.weight_decay)
         start_epoch, start_step, global_step, elapsed_before = 0, 0, 0, 0.0
+        best_val, best_step = -math.inf, -1
         resume_path = out_dir / RESUME_FILE
         if resume:
             payload = read_checkpoint(resume_path, map_location=context.device)
@@ -172,6 +202,8 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
             state = payload["trainer"]
             start_epoch, start_step = int(state["epoch"]), int(state["step_in_epoch"])
             global_step, elapsed_before = int(state["global_step"]), float(state["elapsed_s"])
+            best_val = float(state.get("best_val_success", -math.inf))
+            best_step = int(state.get("best_val_step", -1))
             torch.set_rng_state(state["torch_rng"].cpu())
             if "cuda_rng" in state and torch.cuda.is_available():
                 torch.cuda.set_rng_state_all([s.cpu() for s in state["cuda_rng"]])
@@ -185,6 +217,8 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
         else:
             if train_cfg.init_weights:
                 _load_initial_weights(net, config, train_cfg.init_weights)
+            if train_cfg.init_backbone:
+                _load_backbone(net, train_cfg.init_backbone)
             if context.is_main:
                 out_dir.mkdir(parents=True, exist_ok=True)
                 (out_dir / LOG_FILE).write_text("")
@@ -208,12 +242,33 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
         loss_value = math.nan
         log = open(out_dir / LOG_FILE, "a") if context.is_main else None
 
+        validator = None
+        if train_cfg.val_dir and context.is_main:
+            from siamevent.training.validation import Validator
+
+            validator = Validator(train_cfg.val_dir, train_cfg.val_split, train_cfg.val_tracker)
+
         def checkpoint(epoch: int, next_step: int) -> None:
             if context.is_main:
                 elapsed = elapsed_before + time.perf_counter() - run_start
                 save_checkpoint(resume_path, net, config, optimizer=optimizer,
-                                trainer_state=_trainer_state(epoch, next_step, global_step, elapsed))
+                                trainer_state=_trainer_state(epoch, next_step, global_step, elapsed,
+                                                             best_val, best_step))
             barrier(context)
+
+        def validate(record: dict) -> None:
+            nonlocal best_val, best_step
+            if validator is None:
+                return
+            result = validator(net)
+            net.train()
+            record.update(val_success=round(result.success, 4), val_sequences=result.per_sequence,
+                          val_seconds=round(result.seconds, 1))
+            if result.success > best_val:
+                best_val, best_step = result.success, record["step"]
+                save_checkpoint(out_dir / BEST_FILE, net, config)
+            bar.write(f"step {record['step']}: val success {result.success:.3f} "
+                      f"(best {best_val:.3f} at step {best_step}; {result.seconds:.0f} s)")
 
         try:
             for epoch in range(start_epoch, train_cfg.epochs):
@@ -234,15 +289,27 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
                     global_step += 1
                     steps_this_run += 1
                     loss_value = mean_across_processes(float(loss.detach()), context)
+                    if not math.isfinite(loss_value):
+                        raise TrainingDivergedError(
+                            f"{out_dir}: the loss became {loss_value} at step {global_step}; training stopped. "
+                            f"{RESUME_FILE} keeps the last good checkpoint and no {FINAL_FILE} was written; "
+                            "lower train.lr_initial (--set train.lr_initial=...) and start a new --out"
+                        )
                     record = {
                         "epoch": epoch, "step": global_step, "loss": loss_value, "lr": lr,
                         "time": round(elapsed_before + time.perf_counter() - run_start, 3),
                     }
+                    last_step = epoch == train_cfg.epochs - 1 and step_in_epoch + 1 == steps
+                    if global_step % train_cfg.val_every_steps == 0 or last_step:
+                        validate(record)
                     if log is not None:
                         log.write(json.dumps(record) + "\n")
                         log.flush()
                     bar.update(1)
-                    bar.set_postfix(epoch=epoch, loss=f"{loss_value:.4f}")
+                    postfix = {"epoch": epoch, "loss": f"{loss_value:.4f}"}
+                    if best_step >= 0:
+                        postfix["val"] = f"{best_val:.3f}@{best_step}"
+                    bar.set_postfix(postfix)
                     if on_step is not None:
                         on_step(record)
                     if global_step % train_cfg.checkpoint_every_steps == 0 and step_in_epoch + 1 < steps:
@@ -263,6 +330,8 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
             "final_loss": loss_value,
             "steps_per_s": steps_this_run / seconds if seconds > 0 else math.nan,
             "model": str(out_dir / FINAL_FILE),
+            "best_val_success": best_val if best_step >= 0 else None,
+            "best_val_step": best_step if best_step >= 0 else None,
             "world_size": context.world_size,
             "device": str(context.device),
         }

@@ -1,0 +1,210 @@
+"""Simulate a whole folder of videos: one sequence directory per video, in parallel, resumable.
+
+A *video collection* is a folder that is not itself a video (no images of its own, no
+GT file) and whose entries are videos that :func:`~siamevent.data.inputs.load_video_input`
+reads: OTB / VOT / image folders, or video files. ``../shared/data/train`` is one.
+
+Each video is written by :func:`~siamevent.data.simulate_sequence.simulate_to_sequence`,
+which stages everything in a hidden folder beside the output and renames it into place
+only when the sequence is whole. So an output directory that exists is complete, and a
+run killed at any moment leaves only staging folders, which the next run removes before
+it starts (they carry our prefixes, so nothing else is touched).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from siamevent.data.inputs import IMAGE_SUBDIRS, OTB_GT_FILE, VIDEO_SUFFIXES, VOT_GT_FILE, _list_images
+from siamevent.data.sequence import EVENTS_FILE, SPLITS_FILE, is_sequence_dir
+from siamevent.errors import SequenceError, SiamEventError
+from siamevent.io_utils import atomic_write_text
+from siamevent.simulator import SimulatorConfig
+
+def is_video_collection(path: str | os.PathLike) -> bool:
+    """True when ``path`` is a folder of videos rather than one video."""
+    path = Path(path)
+    if not path.is_dir() or (path / OTB_GT_FILE).is_file() or (path / VOT_GT_FILE).is_file():
+        return False
+    if (path / EVENTS_FILE).is_file() or _list_images(path):
+        return False
+    if any((path / sub).is_dir() and _list_images(path / sub) for sub in IMAGE_SUBDIRS):
+        return False
+    return bool(video_entries(path))
+
+
+def video_entries(path: Path) -> list[Path]:
+    """The videos in a collection, sorted by name: visible subfolders and video files."""
+    entries = []
+    for entry in sorted(path.iterdir()):
+        if entry.name.startswith("."):
+            continue
+        if entry.is_dir() or (entry.is_file() and entry.suffix.lower() in VIDEO_SUFFIXES):
+            entries.append(entry)
+    return entries
+
+
+def output_name(entry: Path) -> str:
+    return entry.stem if entry.is_file() else entry.name
+
+
+def remove_stale_staging(out_dir: Path, names: set[str]) -> list[Path]:
+    """Delete staging folders a killed run left for the videos of this collection."""
+    removed = []
+    if not out_dir.is_dir():
+        return removed
+    for entry in out_dir.iterdir():
+        if not (entry.is_dir() and entry.name.startswith(".")):
+            continue
+        stem = entry.name[1:]
+        for name in names:
+            # simulate_to_sequence stages in ".NAME.staging.XXXX", Sequence.create in ".NAME.XXXXXXXX".
+            if stem.startswith(name + ".") and (stem[len(name) + 1:].startswith("staging.") or "." not in stem[len(name) + 1:]):
+                shutil.rmtree(entry, ignore_errors=True)
+                removed.append(entry)
+                break
+    return removed
+
+
+def is_complete(sequence_dir: Path) -> bool:
+    return is_sequence_dir(sequence_dir) and (sequence_dir / EVENTS_FILE).is_file()
+
+
+@dataclass
+class VideoResult:
+    name: str
+    status: str  # "simulated", "skipped" or "failed"
+    num_frames: int = 0
+    num_events: int = 0
+    seconds: float = 0.0
+    error: str = ""
+
+
+@dataclass
+class FolderReport:
+    out_dir: Path
+    results: list[VideoResult] = field(default_factory=list)
+    seconds: float = 0.0
+    disk_bytes: int = 0
+    removed_staging: list[Path] = field(default_factory=list)
+
+    def count(self, status: str) -> int:
+        return sum(r.status == status for r in self.results)
+
+    @property
+    def num_events(self) -> int:
+        return sum(r.num_events for r in self.results if r.status != "failed")
+
+
+def _simulate_one(entry: str, out: str, config_dict: dict, fps, upsample_fps, blur_ns) -> VideoResult:
+    from siamevent.data.inputs import load_video_input
+    from siamevent.data.simulate_sequence import simulate_to_sequence
+
+    name = Path(out).name
+    start = time.perf_counter()
+    try:
+        video = load_video_input(entry, fps=fps)
+        sequence = simulate_to_sequence(
+            video, out, config=SimulatorConfig.from_dict(config_dict), upsample_fps=upsample_fps,
+            blur_ns=blur_ns, overwrite=True, progress=False,
+        )
+    except SiamEventError as exc:
+        return VideoResult(name, "failed", seconds=time.perf_counter() - start, error=str(exc))
+    meta = sequence.meta
+    return VideoResult(name, "simulated", meta["num_frames"], meta["num_events"], time.perf_counter() - start)
+
+
+def directory_bytes(path: Path) -> int:
+    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+
+
+def simulate_folder(
+    collection: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    config: SimulatorConfig = SimulatorConfig(),
+    *,
+    fps: float | None = None,
+    upsample_fps: float | None = None,
+    blur_ns: tuple[int, ...] = (8, 16),
+    workers: int = 1,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> FolderReport:
+    """Simulate every video of ``collection`` into ``out_dir/NAME``; complete ones are skipped.
+
+    ``overwrite`` re-simulates videos whose sequence already exists. Failures of single
+    videos are reported in the result (the others still run).
+    """
+    collection, out_dir = Path(collection), Path(out_dir)
+    if not is_video_collection(collection):
+        raise SequenceError(f"{collection}: not a folder of videos (each entry an OTB/VOT/image folder or a video file)")
+    if workers < 1:
+        raise SequenceError(f"--workers {workers}: must be at least 1")
+    entries = video_entries(collection)
+    names = [output_name(e) for e in entries]
+    if len(set(names)) != len(names):
+        raise SequenceError(f"{collection}: two entries share a name once extensions are dropped; rename one")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SequenceError(f"{out_dir}: cannot create the output folder ({exc.strerror}); choose another --out") from exc
+    if not os.access(out_dir, os.W_OK):
+        raise SequenceError(f"{out_dir}: not writable; choose another --out")
+
+    report = FolderReport(out_dir)
+    if (collection / SPLITS_FILE).is_file():
+        # The split names travel with the sequences, so --data OUT --split train works on the output.
+        atomic_write_text(out_dir / SPLITS_FILE, (collection / SPLITS_FILE).read_text())
+    report.removed_staging = remove_stale_staging(out_dir, set(names))
+    start = time.perf_counter()
+    todo = []
+    for entry, name in zip(entries, names):
+        target = out_dir / name
+        if target.exists() and not overwrite:
+            if is_complete(target):
+                meta = _read_meta(target)
+                report.results.append(VideoResult(name, "skipped", meta.get("num_frames", 0), meta.get("num_events", 0)))
+                continue
+            report.results.append(VideoResult(
+                name, "failed", error=f"{target}: exists but is not a complete sequence; move it away or pass --overwrite"
+            ))
+            continue
+        todo.append((entry, target))
+
+    bar = tqdm(total=len(todo), desc="simulate", unit="video", disable=not progress)
+    args = [(str(e), str(t), config.to_dict(), fps, upsample_fps, tuple(blur_ns)) for e, t in todo]
+    if workers == 1 or len(todo) <= 1:
+        for job in args:
+            result = _simulate_one(*job)
+            report.results.append(result)
+            bar.set_postfix_str(result.name)
+            bar.update()
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(_simulate_one, *job) for job in args]
+            for future in as_completed(futures):
+                result = future.result()
+                report.results.append(result)
+                bar.set_postfix_str(result.name)
+                bar.update()
+    bar.close()
+    report.results.sort(key=lambda r: r.name)
+    report.seconds = time.perf_counter() - start
+    report.disk_bytes = sum(directory_bytes(out_dir / r.name) for r in report.results if r.status != "failed")
+    return report
+
+
+def _read_meta(sequence_dir: Path) -> dict:
+    import json
+
+    try:
+        return json.loads((sequence_dir / "meta.json").read_text())
+    except (OSError, ValueError):
+        return {}

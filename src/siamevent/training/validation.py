@@ -1,0 +1,57 @@
+"""Validation while training: track held-out sequences with the tracker the run will ship.
+
+The score is the got10k / OTB success score (mean per-sequence success curve, the
+init row and NaN rows left out) that ``siamevent evaluate`` prints, so a run's
+``val_success`` and an evaluation of its ``best.pt`` agree.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass
+
+from torch import nn
+
+
+@dataclass(frozen=True)
+class ValidationResult:
+    success: float
+    per_sequence: dict[str, float]
+    seconds: float
+
+
+class Validator:
+    """Tracks ``Dataset(val_dir, split)`` with a copy of the network under training."""
+
+    def __init__(self, val_dir: str, split: str | None, tracker_preset: str | None):
+        from siamevent.data.sequence import Dataset
+
+        self.dataset = Dataset(val_dir, split=split)
+        self.tracker_preset = tracker_preset
+
+    def _tracker(self, net: nn.Module):
+        snapshot = copy.deepcopy(getattr(net, "module", net)).cpu().eval()
+        if snapshot.uses_events:
+            from siamevent.tracking.config import tracker_preset
+            from siamevent.tracking.siamevent_tracker import SiamEventTracker
+
+            return SiamEventTracker(snapshot, snapshot.config, tracker_preset(self.tracker_preset or "fast"))
+        from siamevent.baselines.siamfc_frames import SiamFCFrameTracker
+
+        return SiamFCFrameTracker(input_kind="frames", net=snapshot, config=self.tracker_preset or "paper")
+
+    def __call__(self, net: nn.Module) -> ValidationResult:
+        from siamevent.evaluation.metrics import mean_curves, sequence_curves
+
+        start = time.perf_counter()
+        curves = {}
+        for sequence in self.dataset:
+            result = self._tracker(net).track_sequence(sequence)
+            curves[sequence.name] = sequence_curves(result.boxes, sequence.groundtruth)
+        overall = mean_curves(list(curves.values()))
+        return ValidationResult(
+            success=overall.success_score,
+            per_sequence={name: round(c.success_score, 4) for name, c in curves.items()},
+            seconds=time.perf_counter() - start,
+        )

@@ -1,0 +1,171 @@
+"""Training on real sequences: splits, GT-interval windows, edge-init cache, input
+normalisation, backbone transfer, validation with best.pt, and divergence."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from siamevent.data.sequence import Dataset
+from siamevent.errors import ConfigError, SequenceError, TrainingDivergedError
+from siamevent.models import SiamEventNet
+from siamevent.models.siamese import normalize_crops
+from siamevent.training.checkpoint import load_model, save_checkpoint
+from siamevent.training.config import ModelConfig
+from siamevent.training.pairs import PairSampler, _edge_init_events
+from tests.test_training import ROW_US, tiny_config, write_sequence
+
+
+@pytest.fixture(scope="module")
+def split_dir(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("split_dataset")
+    for k in range(3):
+        write_sequence(root / f"seq{k}", seed=10 + k)
+    (root / "splits.json").write_text(json.dumps({"train": ["seq0", "seq1"], "val": ["seq2"]}))
+    return root
+
+
+def test_dataset_split_selects_the_named_sequences_and_rejects_unknown_ones(split_dir, tmp_path):
+    assert Dataset(split_dir, split="train").names == ["seq0", "seq1"]
+    assert Dataset(split_dir, split="val").names == ["seq2"]
+    assert len(Dataset(split_dir)) == 3
+    with pytest.raises(SequenceError, match="no split 'test'"):
+        Dataset(split_dir, split="test")
+    (tmp_path / "seq").mkdir()
+    write_sequence(tmp_path / "only", seed=1)
+    with pytest.raises(SequenceError, match="splits.json: not found"):
+        Dataset(tmp_path, split="train")
+    (tmp_path / "splits.json").write_text(json.dumps({"train": ["only", "gone"]}))
+    with pytest.raises(SequenceError, match="not here: gone"):
+        Dataset(tmp_path, split="train")
+
+
+def test_gt_interval_pairs_see_exactly_the_trackers_update_window(split_dir):
+    config = tiny_config(split_dir, data_split="train", pairs={
+        "edge_init": False, "search_window_gt_interval": True, "max_gap_us": 10 * ROW_US, "min_events": 5})
+    sampler = PairSampler(config)
+    for index in range(12):
+        pair = sampler.pair(0, index)
+        assert pair.sequence in ("seq0", "seq1")
+        t3, t4 = pair.search_window
+        assert t4 - t3 == ROW_US  # one GT interval of this 50 Hz sequence
+        times = pair.search.t
+        assert len(times) and times.min() > t3 and times.max() <= t4  # (t_{k-1}, t_k], as the tracker's
+        assert 0 < t4 - pair.template_window[1] <= 10 * ROW_US
+
+
+def test_cached_edge_initialisation_equals_simulating_the_exact_region(split_dir):
+    from siamevent.crops import crop_region_events
+
+    config = tiny_config(split_dir, data_split="train", pairs={"edge_init": True, "min_events": 1})
+    sampler = PairSampler(config)
+    track = sampler.source.track_for(0, 0, np.random.default_rng(0))
+    row, exemplar = 3, config.model.exemplar_size
+    frame, box = track.frame(row), track.boxes[row]
+    t_us = int(track.timestamps_us[row])
+    cached = sampler._edge_events(track, row, frame, t_us)
+    assert sampler._edge_events(track, row, frame, t_us) is cached  # simulated once per row
+    rng = np.random.default_rng(5)
+    for _ in range(4):
+        region = sampler._augmented_region(box, exemplar, False, rng)
+        direct = crop_region_events(_edge_init_events(frame, box, t_us, config.train.pairs.template_window_us,
+                                                      region, exemplar), *region, exemplar)
+        from_cache = crop_region_events(cached, *region, exemplar)
+        assert len(direct) > 0
+        for field in ("x", "y", "t", "p"):
+            np.testing.assert_array_equal(getattr(from_cache, field), getattr(direct, field))
+
+
+def test_input_normalisations():
+    x = torch.rand(2, 4, 15, 15) * (torch.rand(2, 4, 15, 15) > 0.7)
+    mean = normalize_crops(x, "mean")
+    torch.testing.assert_close(normalize_crops(7.0 * x, "mean"), mean)  # density-free scale
+    occupied = x.abs().sum(1) > 0
+    assert mean.abs().sum(1)[occupied].mean().item() == pytest.approx(x.shape[1], rel=1e-4)
+    torch.testing.assert_close(normalize_crops(x, "log"), torch.log1p(x))
+    torch.testing.assert_close(normalize_crops(-x, "log"), -torch.log1p(x))
+    assert torch.equal(normalize_crops(x, "none"), x)
+    assert torch.equal(normalize_crops(torch.zeros(1, 2, 3, 3), "mean"), torch.zeros(1, 2, 3, 3))
+    with pytest.raises(ConfigError, match="input_norm"):
+        ModelConfig(representation="frames", input_norm="log")
+
+
+def test_init_backbone_transfers_a_frames_network_into_an_event_network(split_dir, tmp_path):
+    from siamevent.training.trainer import _load_backbone
+
+    frames_config = tiny_config(split_dir).replace(model=ModelConfig(
+        representation="frames", exemplar_size=95, instance_size=127, width_mult=0.25))
+    torch.manual_seed(3)
+    frames_net = SiamEventNet(frames_config.model)
+    path = save_checkpoint(tmp_path / "frames.pt", frames_net, frames_config)
+    event_net = SiamEventNet(tiny_config(split_dir).model)
+    fresh = _load_backbone(event_net, str(path))
+    assert fresh == []  # every tensor came from the checkpoint, conv1 adapted
+    source, target = frames_net.state_dict(), event_net.state_dict()
+    conv1 = "backbone.conv1.0.weight"
+    expected = source[conv1].mean(1, keepdim=True).expand_as(target[conv1]) * 3 / target[conv1].shape[1]
+    torch.testing.assert_close(target[conv1], expected)
+    for name, tensor in target.items():
+        if name != conv1:
+            assert torch.equal(tensor, source[name]), name
+
+
+def test_validation_logs_its_score_and_keeps_the_best_weights(split_dir, tmp_path):
+    from siamevent.training.trainer import train
+
+    config = tiny_config(split_dir, epochs=1, epoch_size=8, data_split="train", val_dir=str(split_dir),
+                         val_split="val", val_every_steps=2)
+    summary = train(config, tmp_path / "run", progress=False)
+    log = [json.loads(line) for line in (tmp_path / "run" / "train_log.jsonl").read_text().splitlines()]
+    validated = [r for r in log if "val_success" in r]
+    assert [r["step"] for r in validated] == [2, 4]
+    assert all(set(r["val_sequences"]) == {"seq2"} and 0.0 <= r["val_success"] <= 1.0 for r in validated)
+    best = max(validated, key=lambda r: r["val_success"])
+    assert summary["best_val_step"] == best["step"]
+    assert summary["best_val_success"] == pytest.approx(best["val_success"], abs=1e-4)
+    net, _ = load_model(tmp_path / "run" / "best.pt")
+    assert net.config == config.model
+
+
+def test_a_diverging_loss_stops_training_and_writes_no_final_weights(split_dir, tmp_path, monkeypatch):
+    from siamevent.training import trainer
+
+    calls = {"n": 0}
+    real_loss = trainer.balanced_logistic_loss
+
+    def loss_turning_nan(responses, radius):
+        calls["n"] += 1
+        loss = real_loss(responses, radius)
+        return loss * float("nan") if calls["n"] == 3 else loss
+
+    monkeypatch.setattr(trainer, "balanced_logistic_loss", loss_turning_nan)
+    config = tiny_config(split_dir, epochs=1, epoch_size=8)
+    with pytest.raises(TrainingDivergedError, match="step 3"):
+        trainer.train(config, tmp_path / "run", progress=False)
+    assert not (tmp_path / "run" / "model.pt").exists()
+    payload = torch.load(tmp_path / "run" / "last.pt", weights_only=True)
+    assert payload["trainer"]["global_step"] == 2  # the step-2 checkpoint, before the NaN
+    assert all(torch.isfinite(v).all() for v in payload["model"].values() if v.is_floating_point())
+
+
+def test_train_cli_split_and_validation_flags(split_dir, tmp_path, capsys):
+    from siamevent.cli import main
+
+    config = tiny_config(split_dir, epochs=1, epoch_size=4)
+    config.save(tmp_path / "tiny.json")
+    out = tmp_path / "run"
+    code = main(["train", "--config", str(tmp_path / "tiny.json"), "--out", str(out), "--data", str(split_dir),
+                 "--split", "train", "--val", str(split_dir), "--val-split", "val", "--val-every", "1",
+                 "--no-progress"])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "best validation success" in printed and (out / "best.pt").is_file()
+    saved = json.loads((out / "config.json").read_text())["train"]
+    assert (saved["data_split"], saved["val_split"], saved["val_every_steps"]) == ("train", "val", 1)
+    assert main(["train", "--config", "fast", "--out", str(tmp_path / "x"), "--split", "train"]) == 1
+    assert "--split NAME needs --data DIR" in capsys.readouterr().err
+
