@@ -8,6 +8,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from siamevent.errors import SiamEventError
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
@@ -32,3 +34,83 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(text)
+
+
+class OutputPathError(SiamEventError):
+    """An output path cannot be written: checked before the work, not after it."""
+
+
+def check_output_file(path: str | os.PathLike, flag: str) -> Path:
+    """Fail now, naming ``flag``, if a file cannot be written at ``path`` (its folder is created)."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputPathError(f"{flag} {path}: is a directory; give a file name")
+    check_output_folder(path.parent if str(path.parent) else Path("."), flag, path)
+    if path.exists() and not os.access(path, os.W_OK):
+        raise OutputPathError(f"{flag} {path}: the file exists and is not writable; choose another path")
+    return path
+
+
+def check_output_folder(folder: str | os.PathLike, flag: str, shown: str | os.PathLike | None = None) -> Path:
+    """Create ``folder`` if needed and check it is a writable directory, naming ``flag``."""
+    folder = Path(folder)
+    shown = folder if shown is None else shown
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise OutputPathError(f"{flag} {shown}: {folder} exists and is not a directory; choose another path") from None
+    except OSError as exc:
+        raise OutputPathError(
+            f"{flag} {shown}: cannot create {folder} ({(exc.strerror or str(exc)).lower()}); choose another path"
+        ) from exc
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputPathError(f"{flag} {shown}: {folder} is not writable; choose another path")
+    return folder
+
+
+class LockHeldError(SiamEventError):
+    """Another process holds the lock of an output folder."""
+
+
+@contextlib.contextmanager
+def exclusive_lock(lock_path: str | os.PathLike, what: str) -> Iterator[Path]:
+    """Hold an exclusive ``flock`` on ``lock_path`` for the block, or fail at once.
+
+    The lock dies with its process (kill -9 included), so a killed run never blocks the
+    next one; a lock file it leaves behind is simply locked again. The file is removed on
+    exit while still locked; a process that locked the removed file (it opened the path
+    just before) sees that the path no longer names its file and tries again.
+    """
+    import fcntl
+
+    lock_path = Path(lock_path)
+    lock_path.parent.mkdir(parents=True, exist_ok=True)
+    while True:
+        handle = open(lock_path, "a+")
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "another process"
+            handle.close()
+            raise LockHeldError(
+                f"{what}: another siamevent run ({holder}) is writing there now; wait for it to finish "
+                "or choose another output path"
+            ) from None
+        try:
+            same_file = os.stat(lock_path).st_ino == os.fstat(handle.fileno()).st_ino
+        except FileNotFoundError:
+            same_file = False
+        if same_file:
+            break
+        handle.close()
+    try:
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"pid {os.getpid()}\n")
+        handle.flush()
+        yield lock_path
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(lock_path)
+        handle.close()

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import re
 import sys
 
 from siamevent import __version__
@@ -40,20 +42,120 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def join_negative_values(parser: argparse.ArgumentParser, argv: list[str]) -> list[str]:
+    """``--init -10,-10,20,20`` -> ``--init=-10,-10,20,20``.
+
+    argparse reads a token that starts with ``-`` and is not a plain negative number
+    as an option, so a box with negative corners would be "expected one argument".
+    A value-taking option followed by a token that starts like a negative number is
+    joined to it with ``=``, which argparse always reads as the option's value.
+    """
+    subparsers = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+    command = next((token for token in argv if not token.startswith("-")), None)
+    target = subparsers.choices.get(command) if subparsers is not None and command else None
+    if target is None:
+        return list(argv)
+    takes_value = {
+        option for action in target._actions if action.nargs != 0 for option in action.option_strings
+    }
+    out: list[str] = []
+    index = 0
+    while index < len(argv):
+        token = argv[index]
+        following = argv[index + 1] if index + 1 < len(argv) else None
+        if token in takes_value and following is not None and NEGATIVE_VALUE.match(following):
+            out.append(f"{token}={following}")
+            index += 2
+            continue
+        out.append(token)
+        index += 1
+    return out
+
+
+NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d|inf|nan)", re.IGNORECASE)
+CLI_HINT = re.compile(r"\s*\(CLI: (--[a-z][a-z0-9-]*)[^)]*\)")
+#: an error line longer than this is cut: one line on the terminal, whatever a library said
+MAX_MESSAGE_CHARS = 600
+
+
+def command_options(parser: argparse.ArgumentParser) -> dict[str, set[str]]:
+    subparsers = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return {name: set(sub._option_string_actions) for name, sub in subparsers.choices.items()}
+
+
+def fit_message(message: str, command: str, options: dict[str, set[str]]) -> str:
+    """One line, advising only flags that ``command`` has.
+
+    Library errors name the flag of the fix as ``(CLI: --flag)``. Where this command
+    lacks it, the hint points at the command that has it (``convert`` first, which
+    can rewrite the file once), or is dropped.
+    """
+
+    def replace(match: re.Match) -> str:
+        flag = match.group(1)
+        if flag in options.get(command, set()):
+            return match.group(0)
+        if flag in options.get("convert", set()):
+            return f" (this command has no {flag}; fix the file once with: siamevent convert IN OUT.h5 {flag} ...)"
+        return ""
+
+    one_line = " ".join(CLI_HINT.sub(replace, str(message)).split())
+    if len(one_line) > MAX_MESSAGE_CHARS:
+        one_line = one_line[:MAX_MESSAGE_CHARS] + "..."
+    return one_line
+
+
+def os_error_message(exc: OSError) -> str:
+    """``[Errno 13] Permission denied: 'x'`` -> ``x: permission denied; ...``."""
+    where = exc.filename if exc.filename is not None else "a file"
+    reason = (exc.strerror or str(exc)).lower()
+    return f"{where}: {reason}; check the path exists and is writable (or choose another path)"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = parser.parse_args(join_negative_values(parser, argv))
+    except SystemExit as exc:  # usage errors and --help; main() returns codes, never exits
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    command = args.command
+
+    def fail(message: str, code: int = 1) -> int:
+        print(f"siamevent {command}: error: {fit_message(message, command, command_options(parser))}",
+              file=sys.stderr)
+        return code
+
     try:
-        return int(args.func(args) or 0)
+        from siamevent.cli.info import one_line_warnings
+
+        with one_line_warnings(command):
+            return int(args.func(args) or 0)
+    except BrokenPipeError:
+        # The reader went away (`siamevent info F | head`). The Python docs' recipe: point
+        # stdout at devnull so the interpreter's final flush does not raise again, exit quietly.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, what a shell reports for a writer killed by a closed pipe
     except SiamEventError as exc:
-        print(f"siamevent {args.command}: error: {exc}", file=sys.stderr)
-        return 1
+        return fail(str(exc))
     except KeyboardInterrupt:
-        print(f"siamevent {args.command}: interrupted", file=sys.stderr)
+        print(f"siamevent {command}: interrupted", file=sys.stderr)
         return 130
+    except MemoryError:
+        return fail("out of memory; give a shorter time span or a smaller input")
+    except OSError as exc:
+        return fail(os_error_message(exc))
+    except Exception as exc:  # noqa: BLE001 - the last line of defence: one line, never a traceback
+        if os.environ.get("SIAMEVENT_TRACEBACK"):
+            raise
+        return fail(
+            f"unexpected {type(exc).__name__}: {exc} (this is a siamevent bug; "
+            "rerun with SIAMEVENT_TRACEBACK=1 for the traceback and report it)"
+        )
 
 
 if __name__ == "__main__":

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from siamevent.errors import SequenceError
+from siamevent.errors import SequenceError, quote
 
 #: Frame rate used when neither timestamps, ``--fps``, ``meta.json`` nor the container give one.
 DEFAULT_FPS = 30.0
@@ -229,12 +229,15 @@ def _common_image_size(frame_paths: list[Path]) -> tuple[int, int]:
     from PIL import Image, UnidentifiedImageError
 
     first_size = None
-    for path in frame_paths:
+    for index, path in enumerate(frame_paths):
         try:
             with Image.open(path) as image:
                 size = image.size
+                image_format = image.format
         except (UnidentifiedImageError, OSError) as exc:
-            raise SequenceError(f"{path}: unreadable image ({exc}); replace or remove it") from exc
+            raise SequenceError(f"{path}: unreadable image (frame {index}: {str(exc)[:80]}); replace or remove it") from exc
+        if image_format == "JPEG":
+            check_jpeg_complete(path, index)
         if first_size is None:
             first_size = size
         elif size != first_size:
@@ -243,6 +246,40 @@ def _common_image_size(frame_paths: list[Path]) -> tuple[int, int]:
                 f"{first_size[0]}x{first_size[1]}; all frames of a video must have one size"
             )
     return int(first_size[0]), int(first_size[1])
+
+
+#: bytes that may follow a JPEG's end-of-image marker in files from real cameras and tools
+JPEG_TAIL_PADDING = b"\x00\r\n \t"
+JPEG_END_OF_IMAGE = b"\xff\xd9"
+
+
+def check_jpeg_complete(path: Path, index: int) -> None:
+    """Refuse a JPEG cut short, naming the frame.
+
+    OpenCV decodes a truncated JPEG without failing: libjpeg prints "Premature end of
+    JPEG file" to stderr and the missing rows come back grey, which the simulator turns
+    into a burst of events (30x the real count in one test). A complete JPEG ends with
+    the end-of-image marker FFD9; a file that does not (apart from padding) is decoded
+    fully by PIL, which raises on truncation, so files with data appended after the
+    image still pass.
+    """
+    with open(path, "rb") as handle:
+        handle.seek(0, os.SEEK_END)
+        size = handle.tell()
+        handle.seek(max(size - 64, 0))
+        tail = handle.read().rstrip(JPEG_TAIL_PADDING)
+    if tail.endswith(JPEG_END_OF_IMAGE):
+        return
+    from PIL import Image
+
+    try:
+        with Image.open(path) as image:
+            image.load()
+    except (OSError, SyntaxError) as exc:
+        raise SequenceError(
+            f"{path}: frame {index} is a truncated or corrupt JPEG (no end-of-image marker FFD9; "
+            f"PIL: {str(exc)[:80]}); replace or remove the frame"
+        ) from exc
 
 
 def _read_folder_meta(folder: Path) -> dict:
@@ -293,9 +330,11 @@ def _read_seconds_timestamps(path: Path, num_frames: int) -> np.ndarray:
         try:
             value = float(line.replace(",", " ").split()[0])
         except ValueError as exc:
-            raise SequenceError(f"{path}:{lineno}: non-numeric timestamp {line!r} (expected seconds)") from exc
+            raise SequenceError(f"{path}:{lineno}: non-numeric timestamp {quote(line)} (expected seconds)") from exc
         if not np.isfinite(value):
-            raise SequenceError(f"{path}:{lineno}: non-finite timestamp {line!r}")
+            raise SequenceError(f"{path}:{lineno}: non-finite timestamp {quote(line)} (expected seconds)")
+        if abs(value) * 1e6 >= 2.0**63:
+            raise SequenceError(f"{path}:{lineno}: timestamp {value:g} s is beyond the int64 microsecond range")
         seconds.append(value)
     if len(seconds) != num_frames:
         raise SequenceError(
@@ -329,7 +368,7 @@ def _read_gt(path: Path, kind: str) -> np.ndarray:
         try:
             values = np.array([float(v) for v in parts], dtype=np.float64)
         except ValueError as exc:
-            raise SequenceError(f"{path}:{lineno}: non-numeric box value in {line!r}") from exc
+            raise SequenceError(f"{path}:{lineno}: non-numeric box value in {quote(line)}") from exc
         if len(values) == 4:
             box = values
         elif len(values) == 8 and kind == "vot":

@@ -36,10 +36,13 @@ from siamevent.data.sequence import (
     FRAMES_DIR,
     Sequence,
     blur_dir_name,
+    check_replaceable,
+    recover_replaced,
     write_timestamps_us,
 )
 from siamevent.errors import ConfigError, SequenceError
 from siamevent.events.container import EVENT_DTYPE, EventStream
+from siamevent.io_utils import check_output_folder, exclusive_lock
 from siamevent.simulator import (
     DEFAULT_UPSAMPLE_FPS,
     EventSimulator,
@@ -165,8 +168,31 @@ def simulate_to_sequence(
     ``blur_ns``: the N of each ``blur_N/`` folder; ``()`` writes none.
     """
     out_dir = Path(out_dir)
-    if out_dir.exists() and not overwrite:
-        raise SequenceError(f"{out_dir}: already exists; pass overwrite=True (CLI: --overwrite)")
+    check_output_folder(out_dir.parent, "--out", out_dir)
+    _refuse_input_inside(video_input.path, out_dir)
+    with exclusive_lock(out_dir.parent / f".{out_dir.name}.lock", f"--out {out_dir}"):
+        # A run killed mid-replacement left the old sequence aside; one killed while
+        # simulating left staging folders. Both are ours (our prefixes) and only this
+        # process may write this output now, so settle them before anything else.
+        from siamevent.data.simulate_folder import remove_stale_staging
+
+        recover_replaced(out_dir)
+        remove_stale_staging(out_dir.parent, {out_dir.name})
+        check_replaceable(out_dir, overwrite)
+        return _simulate_locked(video_input, out_dir, config, upsample_fps, blur_ns, overwrite, progress)
+
+
+def _refuse_input_inside(input_path: Path, out_dir: Path) -> None:
+    """--out must not be the input, nor hold it: replacing it would delete the video."""
+    source, target = Path(input_path).resolve(), out_dir.resolve()
+    if source == target or target in source.parents:
+        raise SequenceError(
+            f"--out {out_dir}: is the input {input_path} or holds it; writing there would replace the input. "
+            "Choose another --out"
+        )
+
+
+def _simulate_locked(video_input, out_dir: Path, config, upsample_fps, blur_ns, overwrite, progress) -> Sequence:
     if video_input.num_frames < 2:
         raise SequenceError(
             f"{video_input.path}: {video_input.num_frames} frame(s); events need at least two frames"

@@ -44,6 +44,15 @@ def _as_int_array(values, name: str, source) -> np.ndarray:
                 f"field '{name}' holds a non-finite value ({arr[bad]}) at event {bad}", source
             )
         rounded = np.rint(arr)
+        # float64 -> int64 of a value past +-2**63 is undefined (numpy gives INT64_MIN):
+        # a time of 1e30 s would silently become a huge negative number.
+        too_large = np.abs(rounded) >= 2.0**63
+        if arr.size and too_large.any():
+            bad = int(np.flatnonzero(too_large)[0])
+            raise EventValidationError(
+                f"field '{name}' holds {arr[bad]:g} at event {bad}, beyond the int64 range "
+                f"(|{name}| < 9.2e18{' us' if name == 't' else ''})", source
+            )
         if arr.size and name != "t" and not np.array_equal(rounded, arr):
             bad = int(np.flatnonzero(rounded != arr)[0])
             raise EventValidationError(

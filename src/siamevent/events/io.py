@@ -20,6 +20,7 @@ import numpy as np
 
 from siamevent.errors import EventFormatError, EventValidationError
 from siamevent.events.container import EventStream
+from siamevent.events.formats.common import warn_no_events
 
 SEQUENCE_EVENTS_FILE = "events.h5"
 DEFAULT_CHUNK_SIZE = 1_000_000
@@ -31,6 +32,10 @@ class EventFormat:
     reader: str  # "module:function", imported on first use to keep `siamevent --help` fast
     chunk_reader: str | None = None  # None: the whole file is decoded, then sliced
     text: bool = False
+    #: the file states its event count (HDF5 shapes, NumPy arrays, text lines), so 0 events
+    #: is what it holds. Camera formats are streams of records: a non-empty one that decodes
+    #: to nothing is damaged or not the recording meant, and reading it warns.
+    stores_count: bool = False
 
     def load(self, attr: str):
         module, _, function = getattr(self, attr).partition(":")
@@ -50,12 +55,16 @@ FORMATS = {
     ".es": EventFormat(
         "Event Stream", f"{_F}.eventstream:read_event_stream", f"{_F}.eventstream:iter_event_stream_chunks"
     ),
-    ".h5": EventFormat("HDF5", "siamevent.events.hdf5:read_hdf5", "siamevent.events.hdf5:iter_hdf5_chunks"),
-    ".hdf5": EventFormat("HDF5", "siamevent.events.hdf5:read_hdf5", "siamevent.events.hdf5:iter_hdf5_chunks"),
-    ".txt": EventFormat("text", f"{_F}.text:read_text", text=True),
-    ".csv": EventFormat("text", f"{_F}.text:read_text", text=True),
-    ".npz": EventFormat("NumPy archive", f"{_F}.numpy_io:read_npz"),
-    ".npy": EventFormat("NumPy array", f"{_F}.numpy_io:read_npy"),
+    ".h5": EventFormat(
+        "HDF5", "siamevent.events.hdf5:read_hdf5", "siamevent.events.hdf5:iter_hdf5_chunks", stores_count=True
+    ),
+    ".hdf5": EventFormat(
+        "HDF5", "siamevent.events.hdf5:read_hdf5", "siamevent.events.hdf5:iter_hdf5_chunks", stores_count=True
+    ),
+    ".txt": EventFormat("text", f"{_F}.text:read_text", text=True, stores_count=True),
+    ".csv": EventFormat("text", f"{_F}.text:read_text", text=True, stores_count=True),
+    ".npz": EventFormat("NumPy archive", f"{_F}.numpy_io:read_npz", stores_count=True),
+    ".npy": EventFormat("NumPy array", f"{_F}.numpy_io:read_npy", stores_count=True),
 }
 WRITERS = {
     ".h5": "siamevent.events.hdf5:write_hdf5",
@@ -118,7 +127,10 @@ def read_events(
     unsorted timestamps with a warning instead of raising.
     """
     path, fmt, extra = _prepare(path, columns, t_unit)
-    return fmt.load("reader")(path, width=width, height=height, sort=sort, **extra)
+    stream = fmt.load("reader")(path, width=width, height=height, sort=sort, **extra)
+    if not len(stream) and not fmt.stores_count:
+        warn_no_events(path, fmt.name)
+    return stream
 
 
 def iter_event_chunks(
@@ -144,7 +156,9 @@ def iter_event_chunks(
     else:
         chunks = fmt.load("chunk_reader")(path, int(chunk_size), width=width, height=height)
     last_t = None
+    total = 0
     for index, chunk in enumerate(chunks):
+        total += len(chunk)
         if len(chunk) and last_t is not None and chunk.t_first < last_t:
             raise EventValidationError(
                 f"field 't' decreases between chunks {index - 1} and {index} ({last_t} -> {chunk.t_first} us); "
@@ -154,6 +168,8 @@ def iter_event_chunks(
         if len(chunk):
             last_t = chunk.t_last
         yield chunk
+    if total == 0 and not fmt.stores_count:
+        warn_no_events(path, fmt.name)
 
 
 def write_events(stream: EventStream, path: str | os.PathLike) -> None:

@@ -52,23 +52,47 @@ def parse_header(path) -> tuple[int, str | None]:
     return offset, chip
 
 
-def _records(path) -> np.ndarray:
-    """Memory-map the records, so chunked reading stays bounded in memory."""
+def _records(path) -> tuple[np.ndarray, int]:
+    """Memory-map the records (so chunked reading stays bounded in memory); also their byte offset."""
     offset, _ = parse_header(path)
     payload = os.path.getsize(path) - offset
     count, tail = divmod(payload, RECORD_DTYPE.itemsize)
     if tail:
         warn_truncated(path, f"{tail} trailing bytes do not form a full 8-byte record")
     if count == 0:
-        return np.zeros(0, dtype=RECORD_DTYPE)
-    return np.memmap(path, dtype=RECORD_DTYPE, mode="r", offset=offset, shape=(count,))
+        with open(path, "rb") as handle:
+            handle.seek(max(offset - 1, 0))
+            ends_with_newline = handle.read(1) == b"\n"
+        if not ends_with_newline:
+            warn_truncated(path, "the file ends inside its header, before any event record")
+        return np.zeros(0, dtype=RECORD_DTYPE), offset
+    return np.memmap(path, dtype=RECORD_DTYPE, mode="r", offset=offset, shape=(count,)), offset
 
 
-def _decode(records: np.ndarray, wraps_before: int, previous_t: int | None) -> tuple[dict, int, int | None]:
+def _decode(
+    records: np.ndarray, wraps_before: int, previous_t: int | None, *, path=None, first_index: int = 0,
+    data_offset: int = 0,
+) -> tuple[dict, int, int | None]:
     address = records["address"].astype(np.int64)
     raw_t = records["t"].astype(np.int64)
     # A drop of more than half the counter range is a wrap, not disorder.
     steps = np.diff(raw_t, prepend=raw_t[:1] if previous_t is None else [previous_t % WRAP])
+    # A rise of at least half the range cannot be told from a step backwards on a
+    # 32-bit counter, and real recordings never pause for 35 minutes between two
+    # events: it is a corrupt timestamp. Unwrapped, the drop back that follows it
+    # would count as a wrap and shift every later event by 2**32 us (71.6 min).
+    jumps = np.flatnonzero(steps >= WRAP // 2)
+    if len(jumps):
+        k = int(jumps[0])
+        index = first_index + k
+        before = int(raw_t[k - 1]) if k else int(previous_t % WRAP)
+        raise EventFormatError(
+            path,
+            f"record {index} (byte {data_offset + index * RECORD_DTYPE.itemsize}) has timestamp {int(raw_t[k])} us "
+            f"after {before} us, a jump of {(int(raw_t[k]) - before) / 60e6:.1f} min that a 32-bit AEDAT 2.0 "
+            "counter cannot make: the timestamp is corrupt. Keep the valid prefix with "
+            f"`head -c {data_offset + index * RECORD_DTYPE.itemsize} FILE > PREFIX.aedat`",
+        )
     wraps = wraps_before + np.cumsum(steps < -(WRAP // 2))
     t = raw_t + wraps * WRAP
     fields = {
@@ -82,18 +106,20 @@ def _decode(records: np.ndarray, wraps_before: int, previous_t: int | None) -> t
 
 
 def read_aedat2(path, *, width=None, height=None, sort=False) -> EventStream:
-    records = _records(path)
-    fields, _, _ = _decode(records, 0, None)
+    records, offset = _records(path)
+    fields, _, _ = _decode(records, 0, None, path=path, data_offset=offset)
     return EventStream.from_arrays(
         **fields, width=width or SENSOR_SIZE[0], height=height or SENSOR_SIZE[1], sort=sort, source=path
     )
 
 
 def iter_aedat2_chunks(path, chunk_size: int, *, width=None, height=None) -> Iterator[EventStream]:
-    records = _records(path)
+    records, offset = _records(path)
     wraps, last_t = 0, None
     for start in range(0, len(records), chunk_size):
-        fields, wraps, last_t = _decode(records[start:start + chunk_size], wraps, last_t)
+        fields, wraps, last_t = _decode(
+            records[start:start + chunk_size], wraps, last_t, path=path, first_index=start, data_offset=offset
+        )
         yield EventStream.from_arrays(
             **fields, width=width or SENSOR_SIZE[0], height=height or SENSOR_SIZE[1], source=path
         )

@@ -8,12 +8,16 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
+import warnings
+
 import numpy as np
 
 from siamevent.errors import EventFormatError
 from siamevent.events.container import EventStream
 from siamevent.events.formats.common import (
+    LibraryMessageWarning,
     import_optional,
+    native_output,
     library_errors,
     rechunk,
     require_magic,
@@ -42,12 +46,16 @@ def _event_packets(path, decoder, stream_id) -> Iterator:
     packets = iter(decoder)
     while True:
         try:
-            packet = next(packets)
+            with native_output() as printed:
+                packet = next(packets)
         except StopIteration:
             return
         except Exception as exc:  # the decoder fails on a packet cut short
-            warn_truncated(path, f"aedat stopped at a damaged packet ({exc})")
+            said = f"; it printed: {printed.one_line}" if printed.one_line else ""
+            warn_truncated(path, f"aedat stopped at a damaged packet ({str(exc)[:200]}{said})")
             return
+        if printed.one_line:
+            warnings.warn(f"{path}: aedat printed: {printed.one_line}", LibraryMessageWarning, stacklevel=2)
         if packet.get("stream_id") == stream_id and "events" in packet:
             yield packet["events"]
 

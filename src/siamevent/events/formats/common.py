@@ -9,6 +9,8 @@ from __future__ import annotations
 import contextlib
 import importlib
 import os
+import sys
+import tempfile
 import warnings
 from collections.abc import Iterable, Iterator
 
@@ -24,6 +26,79 @@ class TruncatedFileWarning(UserWarning):
 
 def warn_truncated(path, problem: str) -> None:
     warnings.warn(f"{path}: {problem}; decoded the valid prefix only", TruncatedFileWarning, stacklevel=3)
+
+
+class LibraryMessageWarning(UserWarning):
+    """A decoder library printed a message to the terminal while it still returned events."""
+
+
+#: at most this much of what a library prints is kept for our one-line message
+NATIVE_MESSAGE_LIMIT = 200
+
+
+class NativeOutput:
+    """What a C library wrote to file descriptors 1 and 2 inside :func:`native_output`."""
+
+    def __init__(self):
+        self.text = ""
+
+    @property
+    def one_line(self) -> str:
+        lines = [line.strip() for line in self.text.splitlines() if line.strip()]
+        joined = " / ".join(dict.fromkeys(lines))  # the same line printed per chunk counts once
+        return joined if len(joined) <= NATIVE_MESSAGE_LIMIT else joined[:NATIVE_MESSAGE_LIMIT] + "..."
+
+
+def _flush_c_stdio() -> None:
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # no libc symbol table (e.g. some Windows builds): nothing buffered to flush
+        pass
+
+
+@contextlib.contextmanager
+def native_output() -> Iterator[NativeOutput]:
+    """Capture what C code prints to fds 1 and 2 (expelliarmus prints "ERROR: ..." there).
+
+    Python-level redirection cannot see C ``printf``/``fprintf``, so the file
+    descriptors themselves are pointed at a temporary file for the duration of the
+    block, and C stdio buffers are flushed before they are restored.
+    """
+    captured = NativeOutput()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    try:
+        saved = [os.dup(1), os.dup(2)]
+    except OSError:  # no fds 1/2 (a daemon): nothing would reach a terminal anyway
+        yield captured
+        return
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), 1)
+        os.dup2(sink.fileno(), 2)
+        try:
+            yield captured
+        finally:
+            _flush_c_stdio()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            sink.seek(0)
+            captured.text = sink.read().decode("utf-8", "replace")
+
+
+class EmptyEventFileWarning(UserWarning):
+    """A non-empty file decoded to zero events (a header without events, or all of it unusable)."""
+
+
+def warn_no_events(path, fmt_name: str) -> None:
+    warnings.warn(
+        f"{path}: decoded 0 events from a non-empty {fmt_name} file; check it is the recording you meant",
+        EmptyEventFileWarning, stacklevel=3,
+    )
 
 
 def read_head(path: str | os.PathLike, size: int) -> bytes:
@@ -64,8 +139,16 @@ def library_errors(path, library: str) -> Iterator[None]:
         raise
     except Exception as exc:  # decoders raise RuntimeError, TypeError, OSError, ValueError...
         raise EventFormatError(
-            path, f"{library} could not decode the file ({type(exc).__name__}: {exc}); it is corrupt or not this format"
+            path,
+            f"{library} could not decode the file ({type(exc).__name__}: {short_reason(exc)}); "
+            "it is corrupt or not this format",
         ) from exc
+
+
+def short_reason(exc: BaseException, limit: int = 200) -> str:
+    """An exception's text on one line, cut to ``limit`` characters (library messages can be huge)."""
+    text = " ".join(str(exc).split())
+    return text if len(text) <= limit else text[:limit] + "..."
 
 
 def rechunk(packets: Iterable[np.ndarray], chunk_size: int) -> Iterator[np.ndarray]:

@@ -9,11 +9,15 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
+import warnings
+
 import numpy as np
 
 from siamevent.events.container import EventStream
 from siamevent.events.formats.common import (
+    LibraryMessageWarning,
     import_optional,
+    native_output,
     library_errors,
     rechunk,
     require_magic,
@@ -35,8 +39,10 @@ def _open(path, width, height):
 def _packets(path, decoder) -> Iterator[np.ndarray]:
     packets = iter(decoder)
     while True:
-        with library_errors(path, "faery"):
+        with library_errors(path, "faery"), native_output() as printed:
             packet = next(packets, None)
+        if printed.one_line:
+            warnings.warn(f"{path}: faery printed: {printed.one_line}", LibraryMessageWarning, stacklevel=2)
         if packet is None:
             return
         yield packet

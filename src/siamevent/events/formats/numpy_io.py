@@ -11,13 +11,11 @@ Accepted layouts:
 
 from __future__ import annotations
 
-import zipfile
-
 import numpy as np
 
-from siamevent.errors import EventFormatError
+from siamevent.errors import EventFormatError, SiamEventError
 from siamevent.events.container import EventStream
-from siamevent.events.formats.common import require_magic
+from siamevent.events.formats.common import require_magic, short_reason
 from siamevent.io_utils import atomic_path
 
 NPY_MAGIC = b"\x93NUMPY"
@@ -25,15 +23,14 @@ NPZ_MAGIC = b"PK\x03\x04"
 FIELDS = ("x", "y", "t", "p")
 
 
-LOAD_ERRORS = (ValueError, OSError, EOFError, zipfile.BadZipFile)
-
-
 def _load(path, handle, kind: str):
+    # A damaged header or stream fails deep inside numpy, zipfile or zlib with whatever
+    # they raise (ValueError, tokenize.TokenError, zlib.error, BadZipFile, EOFError...).
     try:
         return np.load(handle, allow_pickle=False)
-    except LOAD_ERRORS as exc:
+    except Exception as exc:  # noqa: BLE001 - every decode failure is the file's
         raise EventFormatError(
-            path, f"cannot load {kind} ({type(exc).__name__}: {exc}); the file is truncated or not {kind}"
+            path, f"cannot load {kind} ({type(exc).__name__}: {short_reason(exc)}); the file is truncated or not {kind}"
         ) from exc
 
 
@@ -88,8 +85,12 @@ def read_npz(path, *, width=None, height=None, sort=False) -> EventStream:
             structured = [name for name in archive.files if archive[name].dtype.names]
             if len(structured) == 1:
                 return _structured(path, archive[structured[0]].reshape(-1), width, height, sort)
-    except LOAD_ERRORS as exc:
-        raise EventFormatError(path, f"cannot read .npz member ({type(exc).__name__}: {exc}); the archive is damaged") from exc
+    except SiamEventError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a damaged member fails in zipfile or zlib with their own types
+        raise EventFormatError(
+            path, f"cannot read .npz member ({type(exc).__name__}: {short_reason(exc)}); the archive is damaged"
+        ) from exc
     raise EventFormatError(
         path,
         f"archive holds {sorted(files)}; expected arrays x, y, t, p (and width, height) or one structured array",

@@ -10,18 +10,24 @@ A file cut off mid-word decodes its complete words, with a warning.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
+import tempfile
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from siamevent.errors import EventFormatError
 from siamevent.events.container import EventStream
 from siamevent.events.formats.common import (
+    LibraryMessageWarning,
     import_optional,
     library_errors,
+    native_output,
     stream_from_array,
     warn_truncated,
 )
@@ -143,10 +149,13 @@ def _read_whole(path, encoding: str, width, height, sort: bool) -> EventStream:
         width, height = _resolve_size(header, width, height)
         return EventStream.empty(width or 0, height or 0)
     expelliarmus = import_optional("expelliarmus", "prophesee", path, f"Prophesee {encoding.upper()}")
-    with library_errors(path, f"expelliarmus ({encoding})"):
-        events = expelliarmus.Wizard(encoding=encoding).read(os.fspath(path))
-    if events is None:  # expelliarmus signals an undecodable word by returning nothing
-        raise EventFormatError(path, f"corrupt {encoding.upper()} data (expelliarmus found an unknown event type)")
+    with _library_path(path, encoding) as readable, library_errors(path, f"expelliarmus ({encoding})"), \
+            native_output() as printed:
+        events = expelliarmus.Wizard(encoding=encoding).read(readable)
+    if events is None or _reports_corruption(printed.text):
+        # expelliarmus signals an undecodable word by printing "ERROR: ..." and returning nothing
+        raise EventFormatError(path, _corrupt_message(encoding, printed.one_line, None))
+    _warn_printed(path, encoding, printed.one_line)
     width, height = _resolve_size(header, width, height)
     return stream_from_array(events, width, height, sort=sort, source=path)
 
@@ -159,19 +168,81 @@ def read_prophesee_dat(path, *, width=None, height=None, sort=False) -> EventStr
     return _read_whole(path, "dat", width, height, sort)
 
 
+@contextlib.contextmanager
+def _library_path(path, encoding: str) -> Iterator[str]:
+    """A path expelliarmus accepts: it insists on a lower-case ``.raw`` / ``.dat`` name.
+
+    It resolves symlinks before checking, so a file named ``REC.RAW`` is given to it as a
+    hard link ``events.raw`` in a temporary folder (or beside the file, where the
+    temporary folder is on another file system), and copied only where neither works.
+    """
+    wanted = ".dat" if encoding == "dat" else ".raw"
+    if Path(path).suffix == wanted:
+        yield os.fspath(path)
+        return
+    source = Path(path).resolve()
+    with tempfile.TemporaryDirectory(prefix="siamevent-") as folder:
+        link = Path(folder) / f"events{wanted}"
+        try:
+            os.link(source, link)
+        except OSError:
+            beside = source.parent / f".{source.stem}.siamevent-{os.getpid()}{wanted}"
+            try:
+                os.link(source, beside)
+            except OSError:
+                import shutil
+
+                shutil.copyfile(source, link)
+            else:
+                try:
+                    yield os.fspath(beside)
+                finally:
+                    beside.unlink(missing_ok=True)
+                return
+        yield os.fspath(link)
+
+
+def _reports_corruption(printed: str) -> bool:
+    return "ERROR" in printed or "not recognised" in printed
+
+
+def _corrupt_message(encoding: str, printed: str, events_before: int | None) -> str:
+    where = "" if events_before is None else f" after {events_before:,} events"
+    said = f": {printed}" if printed else ""
+    return (
+        f"corrupt {encoding.upper()} data{where} (expelliarmus{said}); the file is damaged, "
+        "so no events are returned rather than a silently shortened stream"
+    )
+
+
+def _warn_printed(path, encoding: str, printed: str) -> None:
+    if printed:
+        warnings.warn(f"{path}: expelliarmus ({encoding}) printed: {printed}", LibraryMessageWarning, stacklevel=3)
+
+
 def _chunks(path, encoding: str, chunk_size: int) -> Iterator[np.ndarray]:
+    """expelliarmus's chunks; its chunk reader just stops at a corrupt word (printing
+    "ERROR: ..." from C), so what it prints is captured and turned into an error."""
     expelliarmus = import_optional("expelliarmus", "prophesee", path, f"Prophesee {encoding.upper()}")
-    with library_errors(path, f"expelliarmus ({encoding})"):
-        wizard = expelliarmus.Wizard(encoding=encoding, fpath=os.fspath(path), chunk_size=chunk_size)
+    with _library_path(path, encoding) as readable:
+        yield from _wizard_chunks(path, readable, expelliarmus, encoding, chunk_size)
+
+
+def _wizard_chunks(path, readable: str, expelliarmus, encoding: str, chunk_size: int) -> Iterator[np.ndarray]:
+    with library_errors(path, f"expelliarmus ({encoding})"), native_output() as printed:
+        wizard = expelliarmus.Wizard(encoding=encoding, fpath=readable, chunk_size=chunk_size)
         chunks = wizard.read_chunk()
+    decoded = 0
     while True:
-        with library_errors(path, f"expelliarmus ({encoding})"):
+        with library_errors(path, f"expelliarmus ({encoding})"), native_output() as printed:
             chunk = next(chunks, StopIteration)
+        if chunk is None or _reports_corruption(printed.text):
+            raise EventFormatError(path, _corrupt_message(encoding, printed.one_line, decoded))
+        _warn_printed(path, encoding, printed.one_line)
         if chunk is StopIteration:
             return
-        if chunk is None:
-            raise EventFormatError(path, f"corrupt {encoding.upper()} data (expelliarmus found an unknown event type)")
         if len(chunk):
+            decoded += len(chunk)
             yield chunk
 
 

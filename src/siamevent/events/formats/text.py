@@ -20,7 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from siamevent.errors import EventFormatError
+from siamevent.errors import EventFormatError, quote
 from siamevent.events.container import EventStream
 from siamevent.events.formats.common import warn_truncated
 from siamevent.io_utils import atomic_path
@@ -43,13 +43,16 @@ def parse_columns(spec: str | Sequence[str], *, source=None) -> tuple[str, ...]:
     if unknown:
         raise EventFormatError(
             source,
-            f"columns {spec!r}: unknown name(s) {unknown}; use x, y, t, p and _ (skip), e.g. 'x,y,p,t'",
+            f"columns {quote(spec if isinstance(spec, str) else ','.join(spec))}: unknown name(s) "
+            f"{quote(', '.join(unknown))}; use x, y, t, p and _ (skip), e.g. 'x,y,p,t'",
         )
     names = [COLUMN_ALIASES[n] for n in names]
     for field in ("x", "y", "t", "p"):
         if names.count(field) != 1:
             raise EventFormatError(
-                source, f"columns {spec!r}: '{field}' must appear exactly once (found {names.count(field)})"
+                source,
+                f"columns {quote(spec if isinstance(spec, str) else ','.join(spec))}: '{field}' must appear "
+                f"exactly once (found {names.count(field)})",
             )
     return tuple(names)
 
@@ -57,7 +60,7 @@ def parse_columns(spec: str | Sequence[str], *, source=None) -> tuple[str, ...]:
 def check_time_unit(t_unit: str, *, source=None) -> str:
     if t_unit not in TIME_UNIT_SCALE_TO_US:
         raise EventFormatError(
-            source, f"t_unit {t_unit!r} is not one of {sorted(TIME_UNIT_SCALE_TO_US)}"
+            source, f"t_unit {quote(t_unit)} is not one of {sorted(TIME_UNIT_SCALE_TO_US)}"
         )
     return t_unit
 
@@ -75,10 +78,10 @@ def _first_bad_line(data_lines, delimiter, expected: int) -> str:
     for lineno, line in data_lines:
         tokens = line.split(delimiter) if delimiter else line.split()
         if len(tokens) != expected:
-            return f"line {lineno} has {len(tokens)} values, expected {expected}: {line.strip()!r}"
+            return f"line {lineno} has {len(tokens)} values, expected {expected}: {quote(line.strip())}"
         for token in tokens:
             if not _is_number(token.strip()):
-                return f"line {lineno}: non-numeric value {token.strip()!r} in {line.strip()!r}"
+                return f"line {lineno}: non-numeric value {quote(token.strip())} in {quote(line.strip())}"
     return "unparseable text"
 
 
@@ -86,7 +89,7 @@ def _declared_size(path, declared: dict[str, str], key: str) -> int | None:
     if key not in declared:
         return None
     if not declared[key].isdigit():
-        raise EventFormatError(path, f"header comment declares {key}={declared[key]!r}; it must be a whole number")
+        raise EventFormatError(path, f"header comment declares {key}={quote(declared[key])}; it must be a whole number")
     return int(declared[key])
 
 
@@ -147,6 +150,14 @@ def read_text(
         )
     fields = {name: table[:, i] for i, name in enumerate(names) if name != "_"}
     fields["t"] = np.rint(fields["t"] * TIME_UNIT_SCALE_TO_US[unit])
+    overflow = np.abs(fields["t"]) >= 2.0**63
+    if overflow.any():
+        row = int(np.flatnonzero(overflow)[0])
+        raise EventFormatError(
+            path,
+            f"line {data_lines[row][0]}: time {table[row, names.index('t')]:g} {unit} is beyond the int64 "
+            "microsecond range (+-292,000 years); check the time column and --t-unit",
+        )
     return EventStream.from_arrays(**fields, width=width, height=height, sort=sort, source=path)
 
 

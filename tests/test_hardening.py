@@ -1,0 +1,312 @@
+"""Issue #12 hardening: no lost or faked work, no tracebacks, no silent garbage."""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from siamevent.cli import fit_message, join_negative_values, build_parser, main
+from siamevent.data.sequence import (
+    REPLACED_INFIX,
+    Sequence,
+    read_boxes,
+    read_timestamps_us,
+    recover_replaced,
+    replace_directory,
+)
+from siamevent.errors import EventFormatError, EventValidationError, SequenceError, SiamEventError, quote
+from siamevent.events.container import EventStream
+from siamevent.events.formats.common import EmptyEventFileWarning, TruncatedFileWarning, native_output
+from siamevent.events.io import iter_event_chunks, read_events, write_events
+from siamevent.io_utils import LockHeldError, check_output_file, exclusive_lock
+from siamevent.tracking.render import MAX_EVERY_MS_TIMESTAMPS, timestamps_every
+
+from test_simulate_cli import otb_folder  # noqa: F401 - fixture
+
+
+def small_stream(n=400, width=32, height=24, seed=3):
+    rng = np.random.default_rng(seed)
+    return EventStream.from_arrays(rng.integers(0, width, n), rng.integers(0, height, n),
+                                   np.sort(rng.integers(0, 50_000, n)), rng.integers(0, 2, n), width, height)
+
+
+def one_error_line(capsys, command: str) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert err[0].startswith(f"siamevent {command}: error: "), err[0]
+    assert "Traceback" not in err[0]
+    return err[0]
+
+
+# ------------------------------------------------ damaged NumPy files
+def test_damaged_npy_header_is_a_format_error(tmp_path):
+    np.save(tmp_path / "e.npy", np.rec.fromarrays([[1, 2], [3, 4], [5, 6], [0, 1]], names="x,y,t,p"))
+    data = bytearray((tmp_path / "e.npy").read_bytes())
+    data[20:40] = b"{" * 20  # the header dict, broken: numpy's parser raised tokenize.TokenError
+    (tmp_path / "bad.npy").write_bytes(bytes(data))
+    with pytest.raises(EventFormatError, match="bad.npy: cannot load .npy"):
+        read_events(tmp_path / "bad.npy")
+
+
+def test_damaged_npz_stream_is_a_format_error(tmp_path):
+    write_events(small_stream(5_000), tmp_path / "e.npz")
+    data = bytearray((tmp_path / "e.npz").read_bytes())
+    middle = len(data) // 3
+    data[middle:middle + 64] = bytes(64)  # deflate data zeroed: zlib.error escaped before
+    (tmp_path / "bad.npz").write_bytes(bytes(data))
+    with pytest.raises(EventFormatError, match="bad.npz"):
+        read_events(tmp_path / "bad.npz")
+
+
+# ------------------------------------------------ Prophesee corrupt words
+def _corrupt_evt3(shared_data, tmp_path, offset_in_payload):
+    from siamevent.events.formats.prophesee import parse_header
+
+    source = shared_data / "events" / "evt3" / "expelliarmus_evt3_sample.raw"
+    header = parse_header(source)
+    data = bytearray(source.read_bytes())
+    position = header.data_offset + offset_in_payload
+    data[position:position + 2] = b"\xff\xaf"  # event type 0xa: not an EVT 3.0 type
+    path = tmp_path / "corrupt.raw"
+    path.write_bytes(bytes(data))
+    return path
+
+
+@pytest.mark.parametrize("offset", [1_000, 300_000])
+def test_corrupt_evt_word_is_an_error_in_every_reader(shared_data, tmp_path, capfd, offset):
+    from siamevent.events.io import convert_events, describe_events
+
+    path = _corrupt_evt3(shared_data, tmp_path, offset)
+    for read in (lambda: read_events(path), lambda: list(iter_event_chunks(path, 20_000)),
+                 lambda: describe_events(path), lambda: convert_events(path, tmp_path / "out.h5")):
+        with pytest.raises(EventFormatError, match="corrupt EVT3 data"):
+            read()
+    assert not (tmp_path / "out.h5").exists()
+    # expelliarmus's own "ERROR: event type not recognised" went into our message, not the terminal
+    assert "not recognised" not in capfd.readouterr().err
+
+
+def test_cli_info_on_corrupt_raw_fails_with_one_line(shared_data, tmp_path, capsys):
+    path = _corrupt_evt3(shared_data, tmp_path, 1_000)
+    assert main(["info", str(path)]) == 1
+    assert "corrupt EVT3 data" in one_error_line(capsys, "info")
+
+
+def test_native_output_captures_c_level_writes():
+    with native_output() as printed:
+        os.write(1, b"from fd 1\n")
+        os.write(2, b"from fd 2\n")
+    assert "from fd 1" in printed.text and "from fd 2" in printed.text
+    assert printed.one_line == "from fd 1 / from fd 2"
+
+
+# ------------------------------------------------ AEDAT 2.0 timestamp jumps
+def _aedat2(times):
+    return b"#!AER-DAT2.0\r\n" + b"".join(struct.pack(">II", 0, t) for t in times)
+
+
+def test_single_corrupt_aedat2_timestamp_is_refused_not_unwrapped(tmp_path):
+    # Before: the drop after the corrupt value counted as a 32-bit wrap, and every later
+    # event moved 2**32 us (71.6 minutes) into the future.
+    (tmp_path / "e.aedat").write_bytes(_aedat2([100, 200, 0xF000_0000, 300, 400]))
+    with pytest.raises(EventFormatError, match=r"record 2 \(byte 30\).*corrupt.*head -c 30"):
+        read_events(tmp_path / "e.aedat")
+    with pytest.raises(EventFormatError, match="record 2"):
+        list(iter_event_chunks(tmp_path / "e.aedat", 2))
+
+
+def test_real_aedat2_wrap_still_unwraps(tmp_path):
+    (tmp_path / "w.aedat").write_bytes(_aedat2([2**32 - 20, 2**32 - 5, 3, 10]))
+    np.testing.assert_array_equal(read_events(tmp_path / "w.aedat").t, [2**32 - 20, 2**32 - 5, 2**32 + 3, 2**32 + 10])
+
+
+def test_aedat2_cut_inside_header_warns_instead_of_silently_empty(tmp_path):
+    (tmp_path / "h.aedat").write_bytes(b"#!AER-DAT2.0\r\n# Start-Time: 2015-0")
+    with pytest.warns(TruncatedFileWarning, match="inside its header"):
+        assert len(read_events(tmp_path / "h.aedat")) == 0
+
+
+def test_camera_file_decoding_to_no_events_warns(tmp_path):
+    (tmp_path / "h.aedat").write_bytes(b"#!AER-DAT2.0\r\n# End Of ASCII Header\r\n")
+    with pytest.warns(EmptyEventFileWarning, match="decoded 0 events"):
+        read_events(tmp_path / "h.aedat")
+
+
+# ------------------------------------------------ huge, NaN, infinite values
+def test_text_times_beyond_int64_are_refused(tmp_path):
+    (tmp_path / "e.txt").write_text("0.1 1 2 1\n1e30 1 2 0\n")
+    with pytest.raises(EventFormatError, match="line 2: time 1e\\+30 s is beyond the int64"):
+        read_events(tmp_path / "e.txt")
+    with pytest.raises(EventValidationError, match="beyond the int64 range"):
+        EventStream.from_arrays([1], [1], [1e19], [1], 4, 4)
+
+
+@pytest.mark.parametrize("content,match", [
+    ("100\n\n\n200\n150\n", r"ts.txt:5: timestamps must increase"),  # line 5, not value 3
+    ("100\n1e30\n", r"ts.txt:2: timestamp 1e\+30 us is beyond the int64"),
+    ("100\nnan\n", r"ts.txt:2: non-finite"),
+    ("100\n" + "x" * 30_000 + "\n", r"ts.txt:2: non-numeric timestamp 'x{80}'\.\.\. \(30,000 characters\)"),
+    ("", "no timestamps"),
+])
+def test_timestamp_file_errors_name_the_line_and_stay_short(tmp_path, content, match):
+    (tmp_path / "ts.txt").write_text(content)
+    with pytest.raises(SequenceError, match=match) as info:
+        read_timestamps_us(tmp_path / "ts.txt")
+    assert len(str(info.value)) < 300
+
+
+def test_long_bad_text_lines_are_quoted_short(tmp_path):
+    (tmp_path / "e.txt").write_text("0.1 1 2 1\n0.2 " + "9" * 30_000 + "z 2 1\n")
+    with pytest.raises(EventFormatError) as info:
+        read_events(tmp_path / "e.txt")
+    assert len(str(info.value)) < 400 and "characters)" in str(info.value)
+    assert quote("abc") == "'abc'"
+
+
+@pytest.mark.parametrize("every_ms", [float("nan"), float("inf"), -1.0, 0.0, 1e-7])
+def test_every_ms_rejects_non_finite_and_non_positive(every_ms):
+    with pytest.raises(SiamEventError, match="--every-ms"):
+        timestamps_every(0, 1_000_000, every_ms)
+
+
+def test_every_ms_huge_gives_one_box_and_tiny_is_capped():
+    np.testing.assert_array_equal(timestamps_every(5, 1_000_000, 1e300), [5])
+    with pytest.raises(SiamEventError, match="give a larger --every-ms"):
+        timestamps_every(0, MAX_EVERY_MS_TIMESTAMPS * 10, 0.001)
+
+
+# ------------------------------------------------ CLI: one line, only real flags
+def test_negative_init_box_is_taken_as_the_option_value():
+    parser = build_parser()
+    argv = ["track", "f.h5", "--init", "-10,-10,20,20", "--every-ms", "10", "--out", "b.txt"]
+    joined = join_negative_values(parser, argv)
+    assert "--init=-10,-10,20,20" in joined
+    assert parser.parse_args(joined).init == (-10.0, -10.0, 20.0, 20.0)
+
+
+def test_hints_name_only_flags_the_command_has():
+    options = {"track": {"--out"}, "convert": {"--sort", "--columns"}, "info": {"--sort"}}
+    message = "e.h5: field 't' decreases at event 3; pass sort=True (CLI: --sort) to sort"
+    assert "(CLI: --sort)" in fit_message(message, "info", options)
+    fitted = fit_message(message, "track", options)
+    assert "(CLI: --sort)" not in fitted and "siamevent convert IN OUT.h5 --sort" in fitted
+    assert "\n" not in fit_message("a\nb", "info", options)
+
+
+def test_unsorted_file_in_track_does_not_advise_a_missing_flag(tmp_path, capsys):
+    (tmp_path / "e.txt").write_text("0.2 1 2 1\n0.1 3 4 0\n")
+    assert main(["track", str(tmp_path / "e.txt"), "--init", "1,1,2,2", "--every-ms", "10",
+                 "--out", str(tmp_path / "b.txt")]) == 1
+    line = one_error_line(capsys, "track")
+    assert "(CLI: --sort)" not in line and "siamevent convert" in line
+
+
+def test_upper_case_extension_reads(shared_data, tmp_path):
+    source = shared_data / "events" / "evt3" / "expelliarmus_evt3_sample.raw"
+    (tmp_path / "REC.RAW").write_bytes(source.read_bytes())
+    assert len(read_events(tmp_path / "REC.RAW")) == len(read_events(source))
+
+
+def test_broken_pipe_exits_quietly(shared_data):
+    source = shared_data / "events" / "evt3" / "expelliarmus_evt3_sample.raw"
+    # `info --json` of a file, into a pipe whose reader has already gone
+    process = subprocess.Popen([sys.executable, "-m", "siamevent.cli", "info", str(source)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    process.stdout.close()
+    _, err = process.communicate(timeout=120)
+    assert b"Traceback" not in err and b"BrokenPipe" not in err
+    assert process.returncode in (0, 141)
+
+
+def test_unwritable_output_fails_before_work(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(SiamEventError, match="--out .*not a directory"):
+        check_output_file(blocker / "boxes.txt", "--out")
+    with pytest.raises(SiamEventError, match="is a directory"):
+        check_output_file(tmp_path, "--out")
+
+
+# ------------------------------------------------ truncated JPEG frames
+def test_truncated_jpeg_frame_fails_naming_the_frame(otb_folder, tmp_path, capsys):  # noqa: F811
+    frame = otb_folder / "img" / "000003.jpg"
+    data = frame.read_bytes()
+    frame.write_bytes(data[: len(data) * 9 // 10])
+    assert main(["simulate", str(otb_folder), "--out", str(tmp_path / "seq")]) == 1
+    line = one_error_line(capsys, "simulate")
+    assert "000003.jpg: frame 2 is a truncated or corrupt JPEG" in line
+    assert not (tmp_path / "seq").exists()
+
+
+# ------------------------------------------------ never lose a user's work
+def test_overwrite_refuses_a_directory_that_is_not_a_sequence(otb_folder, tmp_path, capsys):  # noqa: F811
+    precious = tmp_path / "precious"
+    precious.mkdir()
+    (precious / "thesis.tex").write_text("years of work")
+    assert main(["simulate", str(otb_folder), "--out", str(precious), "--overwrite"]) == 1
+    assert "is not a siamevent sequence" in one_error_line(capsys, "simulate")
+    assert (precious / "thesis.tex").read_text() == "years of work"
+
+
+def test_overwrite_refuses_the_input_itself(otb_folder, capsys):  # noqa: F811
+    before = sorted(p.name for p in otb_folder.rglob("*"))
+    assert main(["simulate", str(otb_folder), "--out", str(otb_folder), "--overwrite"]) == 1
+    assert "would replace the input" in one_error_line(capsys, "simulate")
+    assert sorted(p.name for p in otb_folder.rglob("*")) == before
+
+
+def test_overwrite_replaces_a_sequence_and_cleans_stale_staging(otb_folder, tmp_path, capsys):  # noqa: F811
+    out = tmp_path / "seq"
+    assert main(["simulate", str(otb_folder), "--out", str(out), "--no-upsample"]) == 0
+    stale = tmp_path / ".seq.staging.abc123"
+    stale.mkdir()
+    (stale / "frames").mkdir()
+    assert main(["simulate", str(otb_folder), "--out", str(out), "--no-upsample", "--overwrite"]) == 0
+    assert not stale.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([otb_folder.name, "seq"])
+    Sequence(out)
+
+
+def test_replacement_killed_between_renames_is_recovered(tmp_path):
+    stream = small_stream()
+    old = Sequence.create(tmp_path / "seq", stream, np.zeros((2, 4)) + 1, [0, 10], {"version": "old"})
+    # the state a kill between "rename old aside" and "rename new in" leaves
+    aside = tmp_path / f".seq{REPLACED_INFIX}killed"
+    os.replace(old.path, aside)
+    assert recover_replaced(tmp_path / "seq") == [aside]
+    assert Sequence(tmp_path / "seq").meta["version"] == "old"
+    # and after "rename new in", before "delete old": the new one stays, the old copy goes
+    aside.mkdir()
+    (aside / "leftover").write_text("x")
+    recover_replaced(tmp_path / "seq")
+    assert not aside.exists() and Sequence(tmp_path / "seq").meta["version"] == "old"
+
+
+def test_replace_directory_keeps_no_aside(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "old").write_text("1")
+    (tmp_path / "new").mkdir()
+    (tmp_path / "new" / "fresh").write_text("2")
+    replace_directory(tmp_path / "new", tmp_path / "a")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a"]
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["fresh"]
+
+
+def test_exclusive_lock_refuses_a_second_holder(tmp_path):
+    with exclusive_lock(tmp_path / ".lock", "--out X"):
+        code = ("import sys; from siamevent.io_utils import exclusive_lock\n"
+                f"try:\n    with exclusive_lock({str(tmp_path / '.lock')!r}, '--out X'): print('got it')\n"
+                "except Exception as e: print(type(e).__name__)")
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60).stdout
+        assert out.strip() == "LockHeldError"
+    assert not (tmp_path / ".lock").exists()
+    with exclusive_lock(tmp_path / ".lock", "--out X"):
+        pass
+    assert LockHeldError.__mro__[1] is SiamEventError
