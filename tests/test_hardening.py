@@ -310,3 +310,61 @@ def test_exclusive_lock_refuses_a_second_holder(tmp_path):
     with exclusive_lock(tmp_path / ".lock", "--out X"):
         pass
     assert LockHeldError.__mro__[1] is SiamEventError
+
+
+# ------------------------------------------------ evaluate: no mixed runs
+def _evaluate(dataset, out, *extra):
+    return main(["evaluate", "--dataset", str(dataset), "--trackers", "kcf", "--out", str(out),
+                 "--workers", "1", *extra])
+
+
+def test_evaluate_refuses_another_runs_results_and_resumes_its_own(tmp_path, capsys):
+    from test_evaluate_cli import make_dataset
+
+    dataset = make_dataset(tmp_path / "data")
+    out = tmp_path / "out"
+    assert _evaluate(dataset, out) == 0
+    first = json.loads((out / "results.json").read_text())
+    assert first["settings"]["trackers"] == ["kcf"] and first["resumed_results"] == 0
+    capsys.readouterr()
+    # a different run into the same --out: refused, nothing touched
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert _evaluate(dataset, out, "--include-first") == 1
+    assert "holds the results of another evaluation" in one_error_line(capsys, "evaluate")
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    # the same run again: resumes, reusing every whole result
+    assert _evaluate(dataset, out) == 0
+    again = json.loads((out / "results.json").read_text())
+    assert again["resumed_results"] == 2
+    # the same scores (fps only to the 1 us rounding of the stored compute times)
+    strip_fps = lambda d: {k: v for k, v in d.items() if k != "fps"}  # noqa: E731
+    assert strip_fps(again["trackers"]["kcf"]["overall"]) == strip_fps(first["trackers"]["kcf"]["overall"])
+    # --overwrite: the other run replaces this one
+    assert _evaluate(dataset, out, "--include-first", "--overwrite") == 0
+    assert json.loads((out / "results.json").read_text())["skip_first"] is False
+
+
+def test_evaluate_resume_reruns_only_missing_or_damaged_results(tmp_path):
+    from test_evaluate_cli import make_dataset
+
+    dataset = make_dataset(tmp_path / "data")
+    out = tmp_path / "out"
+    assert _evaluate(dataset, out) == 0
+    (out / "results.json").unlink()  # as if killed before the end
+    (out / "kcf" / "beta_time.txt").write_text("0.1\n")  # damaged: too few rows
+    assert _evaluate(dataset, out) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["resumed_results"] == 1
+    assert len((out / "kcf" / "beta_time.txt").read_text().splitlines()) == 10
+
+
+def test_evaluate_into_a_locked_out_fails_at_once(tmp_path, capsys):
+    from siamevent.evaluation.experiment import LOCK_FILE
+    from test_evaluate_cli import make_dataset
+
+    dataset = make_dataset(tmp_path / "data", names=("alpha",))
+    out = tmp_path / "out"
+    with exclusive_lock(out / LOCK_FILE, "test holder"):
+        assert _evaluate(dataset, out) == 1
+    assert "another siamevent run" in one_error_line(capsys, "evaluate")
+    assert not (out / "results.json").exists()

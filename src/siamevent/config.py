@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import types
 import typing
 from pathlib import Path
@@ -19,6 +20,41 @@ from siamevent.errors import ConfigError
 from siamevent.io_utils import atomic_write_text
 
 C = TypeVar("C", bound="StrictConfig")
+
+#: what a number looks like on the command line; YAML 1.1 (PyYAML) reads "1e-5" and
+#: "1E5" as strings because its float pattern wants a dot, so they are parsed here
+NUMBER_TEXT = re.compile(r"[-+]?(\d[\d_]*\.?\d*|\.\d+)([eE][-+]?\d+)?")
+
+
+def parse_override_value(raw: str, flag: str, item: str) -> Any:
+    """The value of a ``KEY=VALUE`` override: YAML, except that scientific notation is a number.
+
+    Non-finite numbers (``.nan``, ``.inf``, ``1e999``) are refused here: no config field
+    means "infinitely many", and a NaN reaches torch as a NaN loss or a crash.
+    """
+    import math
+
+    import yaml
+
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ConfigError(f"{flag} {item!r}: the value is not valid YAML ({first})") from None
+    if isinstance(value, str) and NUMBER_TEXT.fullmatch(value.strip()):
+        text = value.strip().replace("_", "")
+        value = float(text) if any(c in text for c in ".eE") else int(text)
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{flag} {item!r}: {raw.strip()} is not a finite number; give a finite value")
+    return value
+
+
+def override_as_yaml(value: Any) -> str:
+    """YAML text that ``yaml.safe_load`` reads back as exactly ``value`` (floats keep a dot)."""
+    import yaml
+
+    text = yaml.safe_dump(value, default_flow_style=True, width=10**9).strip()
+    return text[:-3].strip() if text.endswith("...") else text
 
 
 def _coerce(value: Any, annotation: Any, where: str) -> Any:

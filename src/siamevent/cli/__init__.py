@@ -9,10 +9,12 @@ modules import the heavy library parts inside their run functions, so
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import re
 import sys
+import warnings
 
 from siamevent import __version__
 from siamevent.errors import SiamEventError
@@ -27,6 +29,7 @@ COMMAND_MODULES = (
     "render",
     "export_onnx",
     "evaluate",
+    "replay",
 )
 
 
@@ -112,6 +115,25 @@ def os_error_message(exc: OSError) -> str:
     return f"{where}: {reason}; check the path exists and is writable (or choose another path)"
 
 
+@contextlib.contextmanager
+def warnings_as_one_line(command: str):
+    """Warnings print as ``siamevent CMD: warning: ...``, one line, not Python's two.
+
+    ``formatwarning`` is replaced rather than ``showwarning``, so code that records
+    warnings (``warnings.catch_warnings(record=True)``, pytest) still receives them.
+    """
+    original = warnings.formatwarning
+
+    def format_one_line(message, category, filename, lineno, line=None):
+        return f"siamevent {command}: warning: {' '.join(str(message).split())[:MAX_MESSAGE_CHARS]}\n"
+
+    warnings.formatwarning = format_one_line
+    try:
+        yield
+    finally:
+        warnings.formatwarning = original
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -130,9 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         return code
 
     try:
-        from siamevent.cli.info import one_line_warnings
-
-        with one_line_warnings(command):
+        with warnings_as_one_line(command):
             return int(args.func(args) or 0)
     except BrokenPipeError:
         # The reader went away (`siamevent info F | head`). The Python docs' recipe: point

@@ -35,6 +35,9 @@ def register(subparsers) -> None:
                              "--tracker-set num_scales=3 (repeatable; docs/tracking.md)")
     parser.add_argument("--siamfc-weights", default=None, metavar="PATH",
                         help="checkpoint for the siamfc* trackers (default: the shipped weights/siamfc/model.pt)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace the results of another evaluation in OUT (default: resume them when "
+                             "OUT/evaluate_settings.json matches this run's settings, refuse otherwise)")
     parser.set_defaults(func=run)
 
 
@@ -66,7 +69,9 @@ def run(args: argparse.Namespace) -> int:
         args.dataset, names, args.out, workers=args.workers, sequences=sequences,
         streaming=StreamingOptions(speed_factor=args.speed_factor) if args.streaming else None,
         tracker_options=options, skip_first=not args.include_first,
-        progress=sys.stderr.isatty(), on_failure=report_failure,
+        progress=sys.stderr.isatty(), on_failure=report_failure, overwrite=args.overwrite,
+        on_resume=lambda count: print(f"resuming {args.out}: {count} result(s) of the interrupted run reused",
+                                      file=sys.stderr),
     )
     if result.trackers:
         print(overall_table({n: s.overall.scores() for n, s in result.trackers.items()}, result.total_fps))

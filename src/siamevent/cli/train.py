@@ -52,7 +52,7 @@ def build_config(args: argparse.Namespace):
         config = ExperimentConfig.load(Path(args.out) / "config.json")
     else:
         raise ConfigError("siamevent train needs --config fast|paper|PATH (or --resume with an existing --out)")
-    overrides = list(args.set)
+    overrides = [normalise_set_item(item) for item in args.set]
     if args.epochs is not None:
         overrides.append(f"train.epochs={args.epochs}")
     if args.epoch_size is not None:
@@ -83,13 +83,48 @@ def build_config(args: argparse.Namespace):
     return config
 
 
+def normalise_set_item(item: str) -> str:
+    """``KEY=VALUE`` with VALUE rewritten so the config's YAML reader gets what the user meant.
+
+    ``1e-5`` becomes ``1.0e-05`` (PyYAML reads "1e-5" as a string), and non-finite
+    numbers or broken YAML fail here, naming the --set item.
+    """
+    from siamevent.config import override_as_yaml, parse_override_value
+
+    key, sep, raw = item.partition("=")
+    if not sep:
+        return item  # the config's own check names the expected key=value form
+    return f"{key}={override_as_yaml(parse_override_value(raw, '--set', item))}"
+
+
+def check_model_builds(config) -> None:
+    """Build the network once before training, so a setting torch cannot use fails as one line now."""
+    from siamevent.errors import ConfigError, SiamEventError
+
+    try:
+        from siamevent.models import SiamEventNet
+
+        SiamEventNet(config.model)
+    except SiamEventError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - torch's own errors (RuntimeError, ValueError) for impossible sizes
+        reason = " ".join(str(exc).split())[:160]
+        raise ConfigError(
+            f"the model cannot be built from these settings ({type(exc).__name__}: {reason}); "
+            "check the model.* values given by --config / --set"
+        ) from None
+
+
 def run(args: argparse.Namespace) -> int:
     import os
     from pathlib import Path
 
+    from siamevent.io_utils import check_output_folder
     from siamevent.training.trainer import train
 
     config = build_config(args)
+    check_model_builds(config)
+    check_output_folder(args.out, "--out")
     summary = train(config, args.out, resume=args.resume, progress=False if args.no_progress else None)
     if int(os.environ.get("RANK", "0")) == 0:  # one summary line under torchrun
         print(f"trained {summary['steps']} steps ({summary['steps_per_s']:.3f} steps/s this run, "

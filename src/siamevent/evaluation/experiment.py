@@ -15,6 +15,7 @@ line and left out of the scores; the other trackers still run.
 
 from __future__ import annotations
 
+import itertools
 import json
 import traceback
 import warnings
@@ -159,6 +160,114 @@ def select_sequences(dataset: Dataset, names: list[str] | None) -> tuple[list[Se
     return chosen, skipped
 
 
+#: written first into --out: what this run computes, so a later run knows whether it may resume
+SETTINGS_FILE = "evaluate_settings.json"
+LOCK_FILE = ".siamevent-evaluate.lock"
+#: files a run writes at the top of --out (tracker folders and streaming/ besides)
+TOP_LEVEL_OUTPUTS = ("results.json", "results.md", "success_plot.png", "precision_plot.png", SETTINGS_FILE)
+
+
+def _fingerprint(value):
+    """Options as recorded: an existing file (weights) also by size and mtime, so retrained
+    weights written to the same path do not count as the same setting."""
+    if isinstance(value, dict):
+        return {k: _fingerprint(v) for k, v in sorted(value.items())}
+    if isinstance(value, (list, tuple)):
+        return [_fingerprint(v) for v in value]
+    if isinstance(value, str) and len(value) < 4096 and Path(value).is_file():
+        stat = Path(value).stat()
+        return {"file": str(Path(value).resolve()), "bytes": stat.st_size, "mtime_ns": stat.st_mtime_ns}
+    return value
+
+
+def experiment_settings(dataset_dir, tracker_names, sequences, tracker_options, skip_first, streaming) -> dict:
+    """What decides the results; two runs with equal settings may share an --out."""
+    from siamevent import __version__
+
+    return {
+        "siamevent_version": __version__,
+        "dataset": str(Path(dataset_dir).resolve()),
+        "trackers": list(tracker_names),
+        "sequences": list(sequences),
+        "tracker_options": _fingerprint({name: tracker_options.get(name, {}) for name in tracker_names}),
+        "skip_first": bool(skip_first),
+        "streaming": None if streaming is None else
+        {"speed_factor": streaming.speed_factor, "min_step_us": streaming.min_step_us},
+    }
+
+
+def recorded_settings(out_dir: Path) -> dict | None:
+    """The settings of the run whose results ``out_dir`` holds; None when it holds none.
+
+    ``{}`` stands for results without recorded settings (written before settings were
+    recorded, or damaged): they cannot be matched, so they are never resumed.
+    """
+    for name in (SETTINGS_FILE, "results.json"):
+        path = out_dir / name
+        if path.is_file():
+            try:
+                data = json.loads(path.read_text())
+            except (OSError, ValueError):
+                return {}
+            settings = data if name == SETTINGS_FILE else data.get("settings")
+            return settings if isinstance(settings, dict) else {}
+    return None
+
+
+def _remove_previous_run(out_dir: Path, tracker_names) -> None:
+    """Delete what an evaluation writes, and nothing else a user keeps in --out."""
+    import shutil
+
+    from siamevent.evaluation.registry import TRACKER_NAMES
+
+    for name in TOP_LEVEL_OUTPUTS:
+        (out_dir / name).unlink(missing_ok=True)
+    for name in {"streaming", *TRACKER_NAMES, *tracker_names}:
+        folder = out_dir / name
+        if folder.is_dir() and not folder.is_symlink():
+            shutil.rmtree(folder)
+
+
+def prepare_out_dir(out_dir: Path, settings: dict, tracker_names, overwrite: bool) -> bool:
+    """Make ``out_dir`` ready for a run with ``settings``; True when earlier results may be resumed."""
+    previous = recorded_settings(out_dir)
+    if previous is not None and overwrite:
+        _remove_previous_run(out_dir, tracker_names)
+        previous = None
+    if previous is not None and previous != settings:
+        differing = sorted(k for k in set(previous) | set(settings) if previous.get(k) != settings.get(k))
+        what = f"differs in {', '.join(differing)}" if previous else "has no recorded settings"
+        raise SiamEventError(
+            f"--out {out_dir}: holds the results of another evaluation (its {SETTINGS_FILE} {what}); "
+            "pass --overwrite to replace them, or choose another --out"
+        )
+    atomic_write_text(out_dir / SETTINGS_FILE, json.dumps(settings, indent=2) + "\n")
+    return previous is not None
+
+
+def _resumed_outcome(out_dir: Path, task: Task, num_rows: int) -> TaskOutcome | None:
+    """The outcome a killed run with the same settings already wrote, if it is whole."""
+    from siamevent.data.sequence import read_boxes
+
+    sequence = Path(task.sequence_dir).name
+    boxes_path = out_dir / task.tracker / f"{sequence}.txt"
+    time_path = out_dir / task.tracker / f"{sequence}_time.txt"
+    streaming_path = out_dir / "streaming" / task.tracker / f"{sequence}.txt"
+    if not (boxes_path.is_file() and time_path.is_file()):
+        return None
+    if task.streaming is not None and not streaming_path.is_file():
+        return None
+    try:
+        boxes = read_boxes(boxes_path)
+        compute = np.loadtxt(time_path, dtype=np.float64, ndmin=1)
+        streamed = read_boxes(streaming_path) if task.streaming is not None else None
+    except (SiamEventError, ValueError, OSError):
+        return None
+    if len(boxes) != num_rows or len(compute) != num_rows or (streamed is not None and len(streamed) != num_rows):
+        return None
+    return TaskOutcome(task.tracker, sequence, boxes=boxes, compute_s=compute, streaming_boxes=streamed)
+
+
 def _write_outcome(out_dir: Path, outcome: TaskOutcome) -> None:
     folder = out_dir / outcome.tracker
     write_boxes(folder / f"{outcome.sequence}.txt", outcome.boxes)
@@ -180,25 +289,56 @@ def run_experiment(
     skip_first: bool = True,
     progress: bool = True,
     on_failure=None,
+    overwrite: bool = False,
+    on_resume=None,
 ) -> ExperimentResult:
     """Track, write result files, score, and write ``results.json`` / ``results.md`` / plots.
 
     ``on_failure(tracker, message)`` is called once per failing tracker (first failure).
+
+    ``out_dir`` is locked for the run (a second run into it fails at once). If it holds
+    another run's results, they are resumed when that run's settings
+    (:data:`SETTINGS_FILE`) equal these, replaced with ``overwrite``, and otherwise
+    refused. ``on_resume(count)`` is told how many results were reused.
     """
-    from siamevent.evaluation.plots import save_precision_plot, save_success_plot
-    from siamevent.evaluation.report import write_markdown_report
+    from siamevent.io_utils import check_output_folder, exclusive_lock
 
     out_dir = Path(out_dir)
     dataset = Dataset(dataset_dir)
     chosen, skipped = select_sequences(dataset, sequences)
     tracker_options = tracker_options or {}
+    check_output_folder(out_dir, "--out")
+    with exclusive_lock(out_dir / LOCK_FILE, f"--out {out_dir}"):
+        settings = experiment_settings(dataset_dir, tracker_names, [s.name for s in chosen], tracker_options,
+                                       skip_first, streaming)
+        resume = prepare_out_dir(out_dir, settings, tracker_names, overwrite)
+        return _run_locked(dataset_dir, tracker_names, out_dir, chosen, skipped, settings, resume, workers=workers,
+                           streaming=streaming, tracker_options=tracker_options, skip_first=skip_first,
+                           progress=progress, on_failure=on_failure, on_resume=on_resume)
+
+
+def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, settings, resume, *, workers,
+                streaming, tracker_options, skip_first, progress, on_failure, on_resume) -> ExperimentResult:
+    from siamevent.evaluation.plots import save_precision_plot, save_success_plot
+    from siamevent.evaluation.report import write_markdown_report
+
     tasks = [Task(name, dict(tracker_options.get(name, {})), str(seq.path), streaming)
              for name in tracker_names for seq in chosen]
     by_name = {seq.name: seq for seq in chosen}
+    resumed = []
+    if resume:
+        for task in list(tasks):
+            outcome = _resumed_outcome(out_dir, task, len(by_name[Path(task.sequence_dir).name].groundtruth))
+            if outcome is not None:
+                resumed.append(outcome)
+                tasks.remove(task)
+        if on_resume is not None:
+            on_resume(len(resumed))
+    resumed_ids = {id(outcome) for outcome in resumed}
     failures: dict[str, str] = {}
     scores: dict[str, TrackerScores] = {}
     compute_totals: dict[str, list[float]] = {}
-    for outcome in _run_all(tasks, workers, progress):
+    for outcome in itertools.chain(resumed, _run_all(tasks, workers, progress)):
         if outcome.error is not None:
             if outcome.tracker not in failures:
                 first_line = outcome.error.splitlines()[0]
@@ -208,7 +348,8 @@ def run_experiment(
             if "\n" in outcome.error:
                 atomic_write_text(out_dir / outcome.tracker / f"{outcome.sequence}_error.txt", outcome.error)
             continue
-        _write_outcome(out_dir, outcome)
+        if id(outcome) not in resumed_ids:
+            _write_outcome(out_dir, outcome)
         gt = by_name[outcome.sequence].groundtruth
         entry = scores.setdefault(outcome.tracker, TrackerScores())
         entry.sequences[outcome.sequence] = sequence_curves(outcome.boxes, gt, skip_first=skip_first)
@@ -235,6 +376,8 @@ def run_experiment(
     payload["dataset"] = str(Path(dataset_dir).resolve())
     payload["sequences"] = [s.name for s in chosen]
     payload["skipped_sequences"] = skipped
+    payload["settings"] = settings
+    payload["resumed_results"] = len(resumed)
     if streaming is not None:
         payload["streaming_options"] = {"speed_factor": streaming.speed_factor, "min_step_us": streaming.min_step_us}
     atomic_write_text(out_dir / "results.json", json.dumps(payload, indent=2, allow_nan=True) + "\n")
@@ -256,6 +399,7 @@ def score_siamevent_variant(dataset_dir, out_dir, options: dict, label: str, *, 
 
     result = run_experiment(dataset_dir, ["siamevent"], out_dir, workers=workers,
                             tracker_options={"siamevent": options}, progress=sys.stderr.isatty(),
+                            overwrite=True,  # each variant's folder is re-scored whole, as before
                             on_failure=lambda tracker, msg: print(f"{label} failed: {msg}", file=sys.stderr))
     if "siamevent" not in result.trackers:
         return None

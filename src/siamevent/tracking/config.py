@@ -128,13 +128,13 @@ def parse_tracker_overrides(assignments: list[str]) -> dict:
 
     Keys and values are checked at once, so a typo fails before any tracking starts.
     """
-    import yaml
+    from siamevent.config import parse_override_value
 
     overrides = {}
     for item in assignments:
         key, sep, raw = item.partition("=")
         if not sep or not key.strip():
             raise ConfigError(f"--tracker-set {item!r}: expected key=value, e.g. max_search_density=0.15")
-        overrides[key.strip()] = yaml.safe_load(raw)
+        overrides[key.strip()] = parse_override_value(raw, "--tracker-set", item)
     TrackerConfig.from_dict(overrides, where="--tracker-set")
     return overrides
