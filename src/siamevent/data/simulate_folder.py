@@ -13,6 +13,7 @@ it starts (they carry our prefixes, so nothing else is touched).
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import shutil
 import time
@@ -187,7 +188,8 @@ def simulate_folder(
             bar.set_postfix_str(result.name)
             bar.update()
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        # spawn, not fork: a process that already ran numba's or torch's OpenMP cannot fork safely.
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             futures = [pool.submit(_simulate_one, *job) for job in args]
             for future in as_completed(futures):
                 result = future.result()

@@ -1,0 +1,113 @@
+"""Table III on real video: the embeddings (and input normalisations) at one equal budget, scored on ``val``.
+
+Every variant is the ``fast`` network trained by exactly the same command on the same
+real-video pairs (the ``train`` split, GT-interval search windows, the tracker's density
+cap), from the same start (the backbone and head of the SiamFC frames network trained on
+those videos, ``--init-backbone``), for the same number of steps; only
+``model.representation`` / ``model.input_norm`` differ. The score is the best ``val``
+success of the run, tracked with the ``fast`` tracker preset (``--val``). The test videos
+are never used.
+
+Runs that already finished are read back, an interrupted one is resumed, so the
+script can be restarted at any time:
+
+    python experiments/table3_real.py --data ../out/train_sim --init-backbone runs/siamfc_real/best.pt \\
+        --out runs/table3_real [--steps 300] [--variants count2 count2:mean est ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+#: the pair settings every real-video run shares (docs/training.md, "Real video")
+REAL_PAIR_SETTINGS = (
+    "train.pairs.search_window_gt_interval=true",
+    "train.pairs.max_gap_us=3000000",
+    "train.pairs.max_search_density=0.15",
+)
+DEFAULT_VARIANTS = ("count1", "count2", "voxel2", "est", "count2:mean", "count2:log")
+PAIRS_PER_STEP = 8
+
+
+def variant_settings(variant: str) -> list[str]:
+    representation, _, norm = variant.partition(":")
+    return [f"model.representation={representation}", f"model.input_norm={norm or 'none'}"]
+
+
+def train_command(variant: str, args: argparse.Namespace, out: Path) -> list[str]:
+    command = [
+        "siamevent", "train", "--config", "fast", "--out", str(out), "--data", str(args.data), "--split", "train",
+        "--val", str(args.data), "--val-split", "val", "--val-every", str(args.val_every),
+        "--epochs", "1", "--epoch-size", str(args.steps * PAIRS_PER_STEP),
+        "--init-backbone", str(args.init_backbone),
+        "--set", f"train.lr_initial={args.lr}", "--set", f"train.lr_final={args.lr}",
+        "--set", "train.num_workers=1", "--set", f"train.num_threads={args.threads}", "--no-progress",
+    ]
+    for setting in (*variant_settings(variant), *REAL_PAIR_SETTINGS):
+        command += ["--set", setting]
+    return command
+
+
+def read_run(out: Path) -> dict | None:
+    log = out / "train_log.jsonl"
+    if not (out / "model.pt").is_file() or not log.is_file():
+        return None
+    records = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+    validated = [r for r in records if "val_success" in r]
+    best = max(validated, key=lambda r: r["val_success"])
+    last = records[-1]
+    tail = records[-50:]
+    return {
+        "best_val": best["val_success"], "best_step": best["step"], "final_val": validated[-1]["val_success"],
+        "steps": last["step"], "train_s": last["time"], "loss_last50": sum(r["loss"] for r in tail) / len(tail),
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data", type=Path, required=True, help="simulated ../shared/data/train with splits.json")
+    parser.add_argument("--init-backbone", type=Path, required=True)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--variants", nargs="+", default=list(DEFAULT_VARIANTS),
+                        help="REPRESENTATION[:NORM] each (default: %(default)s)")
+    parser.add_argument("--steps", type=int, default=300)
+    parser.add_argument("--val-every", type=int, default=150)
+    parser.add_argument("--lr", type=float, default=0.005)
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    for variant in args.variants:
+        out = args.out / variant.replace(":", "-")
+        if read_run(out) is not None:
+            continue
+        command = train_command(variant, args, out)
+        if (out / "last.pt").is_file():
+            command.append("--resume")
+        print("$ " + shlex.join(command), flush=True)
+        with open(args.out / f"{out.name}.log", "a") as log:
+            code = subprocess.call(command, stdout=log, stderr=subprocess.STDOUT, cwd=REPO_ROOT)
+        if code != 0:
+            print(f"{variant}: training failed (exit {code}); see {args.out / (out.name + '.log')}", file=sys.stderr)
+            return code
+
+    print(f"\nTable III on real video: {args.steps} steps x {PAIRS_PER_STEP} pairs each, from {args.init_backbone}, "
+          f"val success with the fast tracker preset")
+    header = f"{'variant':<14} {'best val':>8} {'at step':>7} {'final val':>9} {'loss (last 50)':>14} {'train s':>8}"
+    print(header)
+    print("-" * len(header))
+    for variant in args.variants:
+        run = read_run(args.out / variant.replace(":", "-"))
+        print(f"{variant:<14} {run['best_val']:>8.3f} {run['best_step']:>7} {run['final_val']:>9.3f} "
+              f"{run['loss_last50']:>14.4f} {run['train_s']:>8.0f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
