@@ -121,8 +121,11 @@ def write_timestamps_us(path: str | os.PathLike, timestamps) -> None:
 class Sequence:
     """A sequence directory, loaded lazily. Events are read on first use and cached."""
 
-    def __init__(self, path: str | os.PathLike):
+    def __init__(self, path: str | os.PathLike, *, stream_events: bool = False):
         self.path = Path(path)
+        #: events() returns a windowed reader (siamevent.events.streamed) instead of the whole
+        #: stream: trackers read only their windows, so memory stays bounded on any file size
+        self.stream_events = stream_events
         if not self.path.is_dir():
             raise SequenceError(f"{self.path}: not a sequence directory")
         for required in (GT_FILE, TIMESTAMPS_FILE, META_FILE):
@@ -181,12 +184,22 @@ class Sequence:
         return self.path / EVENTS_FILE
 
     def events(self):
-        """The whole event stream (cached). Reads ``events.h5``."""
+        """The whole event stream (cached), read from ``events.h5``; with ``stream_events``
+        a windowed reader of it (:meth:`event_source`)."""
         if self._events is None:
-            from siamevent.events.io import read_events
+            if self.stream_events:
+                self._events = self.event_source()
+            else:
+                from siamevent.events.io import read_events
 
-            self._events = read_events(self.events_path)
+                self._events = read_events(self.events_path)
         return self._events
+
+    def event_source(self):
+        """A new windowed reader of ``events.h5`` (:func:`siamevent.events.streamed.open_event_source`)."""
+        from siamevent.events.streamed import open_event_source
+
+        return open_event_source(self.events_path)
 
     @property
     def has_frames(self) -> bool:

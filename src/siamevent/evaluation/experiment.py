@@ -101,7 +101,8 @@ def run_task(task: Task) -> TaskOutcome:
     sequence_name = Path(task.sequence_dir).name
     outcome = TaskOutcome(task.tracker, sequence_name)
     try:
-        sequence = Sequence(task.sequence_dir)
+        # Trackers read their windows from events.h5 (bounded memory on any sequence length).
+        sequence = Sequence(task.sequence_dir, stream_events=True)
         tracker = make_tracker(task.tracker, **task.options)
         import sys
 

@@ -188,6 +188,10 @@ def _open(path, width=None, height=None) -> Iterator[_Layout]:
         yield _Layout(path, h5, group, width, height)
 
 
+#: the layout of an open file, for readers that keep it open across many reads
+open_layout = _open
+
+
 def read_hdf5(path, *, width=None, height=None, sort=False) -> EventStream:
     with _open(path, width, height) as layout:
         return layout.read(0, layout.count, sort=sort, source=path)

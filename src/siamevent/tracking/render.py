@@ -177,14 +177,14 @@ def render_input(input_path: str | os.PathLike, out_path: str | os.PathLike, *, 
     """
     from siamevent.data.sequence import Sequence, is_sequence_dir, read_boxes, read_timestamps_us
 
+    from siamevent.events.streamed import open_event_source
+    from siamevent.io_utils import check_output_file
+
+    check_output_file(out_path, "--out")
     input_path = Path(input_path)
     sequence = Sequence(input_path) if input_path.is_dir() and is_sequence_dir(input_path) else None
-    if sequence is not None:
-        stream = sequence.events()
-    else:
-        from siamevent.events.io import read_events
-
-        stream = read_events(input_path)
+    # frames read their windows from the file (bounded memory), not the whole stream
+    stream = sequence.event_source() if sequence is not None else open_event_source(input_path)
     if timestamps_path is not None:
         timestamps = read_timestamps_us(timestamps_path)
     elif sequence is not None and every_ms is None:

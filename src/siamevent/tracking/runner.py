@@ -45,22 +45,32 @@ def track_input(
     from siamevent.data.sequence import Sequence, is_sequence_dir, read_timestamps_us, write_boxes
     from siamevent.tracking.render import timestamps_every
 
+    from siamevent.events.streamed import open_event_source
+    from siamevent.io_utils import check_output_file
+
     input_path = Path(input_path)
     if timestamps_path is not None and every_ms is not None:
         raise TrackingError("give either --timestamps or --every-ms, not both")
-    sequence = Sequence(input_path) if input_path.is_dir() and is_sequence_dir(input_path) else None
+    # Outputs are checked before any tracking, not after it.
+    check_output_file(out, "--out")
+    if video is not None:
+        check_output_file(video, "--video")
+    # Events are read window by window (siamevent.events.streamed), never the whole file:
+    # memory stays bounded whatever the file's size, and the boxes are the same.
+    sequence = (Sequence(input_path, stream_events=True)
+                if input_path.is_dir() and is_sequence_dir(input_path) else None)
     if sequence is None:
         if input_path.is_dir():
             raise TrackingError(
                 f"{input_path}: a directory but not a sequence (it lacks groundtruth_rect.txt or meta.json)"
             )
-        from siamevent.events.io import read_events
-
-        stream = read_events(input_path)
+        stream = open_event_source(input_path)
         if init_box is None:
             raise TrackingError(f"{input_path}: an event file has no ground truth; pass --init x,y,w,h")
     else:
         stream = sequence.events()
+    if init_box is not None:
+        check_init_box(init_box, stream.width, stream.height)
     if timestamps_path is not None:
         timestamps = read_timestamps_us(timestamps_path)
     elif every_ms is not None:
@@ -98,8 +108,22 @@ def track_input(
     if video is not None:
         from siamevent.tracking.render import render_video
 
-        summary["video"] = str(render_video(stream, result.timestamps_us, video, boxes=result.boxes, gt=gt))
+        # a fresh reader: a forward-only one has moved past the start while tracking
+        frames_source = sequence.event_source() if sequence is not None else open_event_source(input_path)
+        summary["video"] = str(render_video(frames_source, result.timestamps_us, video, boxes=result.boxes, gt=gt))
     return summary
+
+
+def check_init_box(box, width: int, height: int) -> None:
+    """An init box must overlap the sensor; the part outside it is clamped by the tracker."""
+    from siamevent.geometry import check_box
+
+    x, y, w, h = check_box(box, "--init box")
+    if width > 0 and height > 0 and (x >= width or y >= height or x + w <= 0 or y + h <= 0):
+        raise TrackingError(
+            f"--init {x:g},{y:g},{w:g},{h:g} lies wholly outside the {width}x{height} sensor; "
+            "give a box that overlaps it (x,y is the top-left corner, 0-based; a part outside is clamped)"
+        )
 
 
 def run_demo(out_dir: str | os.PathLike = "siamevent-demo", *, config: str = "fast",

@@ -1,0 +1,251 @@
+"""Event files read window by window, so tracking a span of a file never loads the whole file.
+
+:func:`open_event_source` returns an object that answers the questions trackers and the
+renderer ask of an :class:`~siamevent.events.container.EventStream` -
+``slice_time_right_closed(t0, t1)``, ``slice_time(t0, t1)``, ``search_time(t, side)``,
+``events[i0:i1]``, ``width`` / ``height``, ``t_first`` / ``t_last`` - by reading only
+the events each answer needs:
+
+* :class:`HDF5EventSource` (``.h5`` / ``.hdf5``, sequence directories): random access
+  through ``ms_to_idx`` and a binary search, the file held open;
+* :class:`ChunkedEventSource` (every other format): a forward-only window over
+  :func:`~siamevent.events.io.iter_event_chunks`, keeping only the events from the
+  start of the latest request on. Trackers ask for windows in time order, so
+  nothing is read twice; a request before what was kept raises ``TrackingError``.
+
+Every window is an ordinary ``EventStream`` holding exactly the events, in the same
+order, that the same request on ``read_events(path)`` returns, so a tracker gives the
+same boxes either way.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from siamevent.errors import TrackingError
+from siamevent.events.container import EVENT_DTYPE, EventStream
+
+#: events per chunk for formats read forward (about 14 MB per decoded chunk)
+STREAM_CHUNK_EVENTS = 1_000_000
+
+
+class _IndexedEvents:
+    """``source.events[i0:i1]``: the events with global indices i0..i1-1, read on demand."""
+
+    def __init__(self, source):
+        self._source = source
+
+    def __len__(self) -> int:
+        return len(self._source)
+
+    def __getitem__(self, key) -> np.ndarray:
+        if not isinstance(key, slice) or key.step not in (None, 1):
+            raise TrackingError("a streamed event source is read by contiguous index ranges only")
+        start, stop, _ = key.indices(len(self._source)) if self._source.length_known else (key.start, key.stop, 1)
+        return self._source.read_indices(int(start or 0), int(stop))
+
+
+class _EventSource:
+    width: int
+    height: int
+    length_known = True
+
+    @property
+    def sensor_size(self) -> tuple[int, int]:
+        return (self.width, self.height)
+
+    @property
+    def events(self) -> _IndexedEvents:
+        return _IndexedEvents(self)
+
+    def _stream(self, events: np.ndarray) -> EventStream:
+        return EventStream(events, self.width, self.height)
+
+    def slice_time(self, t0: int, t1: int) -> EventStream:
+        """Events with ``t0 <= t < t1``."""
+        return self._stream(self.read_indices(self.search_time(t0, "left"), self.search_time(t1, "left")))
+
+    def slice_time_right_closed(self, t0: int, t1: int) -> EventStream:
+        """Events with ``t0 < t <= t1``: the tracker's update window."""
+        return self._stream(self.read_indices(self.search_time(t0, "right"), self.search_time(t1, "right")))
+
+
+class HDF5EventSource(_EventSource):
+    """Windows of an HDF5 event file (ours or DSEC), read through its ``ms_to_idx`` index."""
+
+    def __init__(self, path, *, width=None, height=None):
+        from siamevent.events.hdf5 import open_layout
+
+        self.path = Path(os.fspath(path))
+        self._context = open_layout(self.path, width, height)
+        self._layout = self._context.__enter__()
+        self.width, self.height = int(self._layout.width), int(self._layout.height)
+
+    def close(self) -> None:
+        if self._context is not None:
+            self._context.__exit__(None, None, None)
+            self._context = None
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown: the file closes with the process
+            pass
+
+    def __len__(self) -> int:
+        return int(self._layout.count)
+
+    def search_time(self, t_us: int, side: str = "left") -> int:
+        t_us = int(t_us)
+        if side == "right":
+            if t_us == np.iinfo(np.int64).max:
+                return len(self)
+            t_us += 1  # first index with t > t_us is the first with t >= t_us + 1 (integer times)
+        elif t_us == np.iinfo(np.int64).min:
+            return 0
+        if self._layout.ms_to_idx is None or not len(self._layout.ms_to_idx):
+            return self._bisect(t_us)
+        return self._layout.index_range(t_us, t_us)[0]
+
+    def _bisect(self, t_us: int) -> int:
+        """First index with t >= t_us, reading one time per step: a file without ms_to_idx
+        would otherwise have its whole time column read for every window."""
+        times, offset = self._layout.datasets["t"], self._layout.t_offset
+        lo, hi = 0, len(self)
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if int(times[mid]) + offset < t_us:
+                lo = mid + 1
+            else:
+                hi = mid
+        return lo
+
+    def read_indices(self, start: int, stop: int) -> np.ndarray:
+        start, stop = max(int(start), 0), min(int(stop), len(self))
+        if stop <= start:
+            return np.zeros(0, EVENT_DTYPE)
+        from siamevent.events.formats.common import library_errors
+
+        with library_errors(self.path, "h5py"):
+            return self._layout.read(start, stop, sort=False, source=self.path).events
+
+    @property
+    def t_first(self) -> int | None:
+        return int(self.read_indices(0, 1)["t"][0]) if len(self) else None
+
+    @property
+    def t_last(self) -> int | None:
+        return int(self.read_indices(len(self) - 1, len(self))["t"][0]) if len(self) else None
+
+
+class ChunkedEventSource(_EventSource):
+    """A forward-only window over :func:`~siamevent.events.io.iter_event_chunks` of any event file."""
+
+    length_known = False
+
+    def __init__(self, path, *, chunk_size: int = STREAM_CHUNK_EVENTS, width=None, height=None, **read_kw):
+        from siamevent.events.io import iter_event_chunks
+
+        self.path = Path(os.fspath(path))
+        self._open = lambda: iter_event_chunks(self.path, chunk_size, width=width, height=height, **read_kw)
+        self._chunks = self._open()
+        self._buffer = np.zeros(0, EVENT_DTYPE)
+        self._offset = 0  # global index of self._buffer[0]
+        self._dropped_t: int | None = None  # time of the last event forgotten
+        self._exhausted = False
+        self._summary = None
+        first = self._next_chunk()
+        if first is None:
+            self.width, self.height = (width or 0), (height or 0)
+        else:
+            self.width, self.height = first.width, first.height
+            self._buffer = first.events
+
+    def _next_chunk(self) -> EventStream | None:
+        for chunk in self._chunks:
+            if len(chunk):
+                return chunk
+        self._exhausted = True
+        return None
+
+    def _read_until(self, enough) -> None:
+        """Append chunks until ``enough(buffer)`` holds or the file ends."""
+        while not self._exhausted and not enough(self._buffer):
+            chunk = self._next_chunk()
+            if chunk is not None:
+                self._buffer = np.concatenate([self._buffer, chunk.events])
+
+    def _drop_before(self, index: int) -> None:
+        """Forget events before global ``index``: no later request starts before it."""
+        cut = index - self._offset
+        if cut > 0:
+            self._dropped_t = int(self._buffer["t"][min(cut, len(self._buffer)) - 1])
+            self._buffer = self._buffer[cut:].copy()
+            self._offset = index
+
+    def search_time(self, t_us: int, side: str = "left") -> int:
+        t_us = int(t_us)
+        # read until an event lies past t_us, so everything up to it is in the buffer
+        self._read_until(lambda buffer: len(buffer) > 0 and int(buffer["t"][-1]) > t_us)
+        if self._dropped_t is not None and (t_us < self._dropped_t or (side == "left" and t_us == self._dropped_t)):
+            raise TrackingError(
+                f"{self.path}: a window at t={t_us} us was requested after the stream moved past "
+                f"t={self._dropped_t} us; this reader only goes forward"
+            )
+        return self._offset + int(np.searchsorted(self._buffer["t"], t_us, side))
+
+    def read_indices(self, start: int, stop: int) -> np.ndarray:
+        start = max(int(start), 0)
+        stop = int(stop) if stop is not None else None
+        if start < self._offset:
+            raise TrackingError(
+                f"{self.path}: events from index {start} were requested after the stream moved past them "
+                f"(index {self._offset}); this reader only goes forward"
+            )
+        if stop is None:
+            self._read_until(lambda buffer: False)
+            stop = self._offset + len(self._buffer)
+        self._read_until(lambda buffer: self._offset + len(buffer) >= stop)
+        self._drop_before(start)
+        return self._buffer[: max(stop - start, 0)].copy()
+
+    def __len__(self) -> int:
+        return self._describe()["num_events"]
+
+    def _describe(self) -> dict:
+        # Counting needs a pass over the file; a separate one, so the window is not lost.
+        if self._summary is None:
+            from siamevent.events.io import _Summary
+
+            summary = _Summary()
+            for chunk in self._open():
+                summary.add(chunk)
+            self._summary = summary.as_dict()
+        return self._summary
+
+    @property
+    def t_first(self) -> int | None:
+        return self._describe()["t_first_us"]
+
+    @property
+    def t_last(self) -> int | None:
+        return self._describe()["t_last_us"]
+
+    def close(self) -> None:
+        self._chunks = iter(())
+        self._buffer = np.zeros(0, EVENT_DTYPE)
+
+
+def open_event_source(path, **read_kw) -> HDF5EventSource | ChunkedEventSource:
+    """The windowed reader for an event file or a sequence directory (see the module docstring)."""
+    from siamevent.events.io import _prepare, resolve_event_file
+
+    resolved = resolve_event_file(path)
+    _prepare(resolved, read_kw.get("columns"), read_kw.get("t_unit"))  # the same checks read_events makes
+    if resolved.suffix.lower() in (".h5", ".hdf5") and not read_kw.get("sort"):
+        return HDF5EventSource(resolved, width=read_kw.get("width"), height=read_kw.get("height"))
+    read_kw = {k: v for k, v in read_kw.items() if v is not None and k != "sort"}
+    return ChunkedEventSource(resolved, **read_kw)
