@@ -28,7 +28,8 @@ def register(subparsers) -> None:
             "Prints the frame count, seconds and fps."
         ),
     )
-    parser.add_argument("input", metavar="INPUT", help="event file or sequence directory")
+    parser.add_argument("input", metavar="INPUT",
+                        help="event file, sequence directory, or a live stream: dv://HOST:PORT or camera[:SERIAL]")
     parser.add_argument("--init", type=parse_box, default=None, metavar="x,y,w,h",
                         help="init box, 0-based pixels, top-left corner (default for a sequence: its first GT row)")
     times = parser.add_mutually_exclusive_group()
@@ -49,18 +50,26 @@ def register(subparsers) -> None:
                              "(repeatable; docs/tracking.md)")
     parser.add_argument("--video", default=None, metavar="OUT.mp4", help="also render the events with the boxes")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON on the last line")
+    parser.add_argument("--json-lines", action="store_true",
+                        help="live input: print {t_us, box, latency_ms, skipped} as JSON per update")
+    parser.add_argument("--duration-s", type=float, default=None, metavar="S",
+                        help="live input: stop after S seconds (default: at the end of the stream or Ctrl-C)")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     import json
 
+    from siamevent.cli.track_live import is_live_input, reject_live_options, run_live_input
     from siamevent.tracking.config import parse_tracker_overrides
     from siamevent.tracking.runner import track_input
     from siamevent.tracking.siamevent_tracker import SiamEventTracker
 
     overrides = {"backend": args.backend, "num_threads": args.threads,
                  **parse_tracker_overrides(args.tracker_set)}
+    if is_live_input(args.input):  # dv://HOST:PORT or camera[:SERIAL] (siamevent.live)
+        return run_live_input(args, lambda: SiamEventTracker.from_pretrained(args.config, args.weights, **overrides))
+    reject_live_options(args)
     tracker = SiamEventTracker.from_pretrained(args.config, args.weights, **overrides)
     summary = track_input(
         args.input, args.out, init_box=args.init, timestamps_path=args.timestamps,

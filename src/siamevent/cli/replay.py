@@ -1,0 +1,51 @@
+"""``siamevent replay FILE --port P [--host 127.0.0.1] [--speed 1.0] [--loop]``: serve a recording as a DV stream."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "replay",
+        help="serve an event file as a DV network event stream, paced in real time",
+        description=(
+            "Serve FILE (any event file siamevent reads, or a sequence directory) on dv://HOST:PORT as a "
+            "DV network event stream with the file's sensor size, paced in real time (x --speed). "
+            "Waits for the first client before sending. Prints a summary when the file ends (or on "
+            "Ctrl-C / SIGTERM); needs dv-processing (pip install \"siamevent[live]\")."
+        ),
+    )
+    parser.add_argument("input", metavar="FILE", help="event file or sequence directory")
+    parser.add_argument("--port", type=int, required=True, metavar="P", help="TCP port to listen on")
+    parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    parser.add_argument("--speed", type=float, default=1.0, help="playback speed factor (default 1.0: real time)")
+    parser.add_argument("--loop", action="store_true", help="start again at the end of the file, time still increasing")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON on the last line")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import os
+    import sys
+
+    from siamevent.live.replay import serve_recording
+
+    def listening(info: dict) -> None:
+        # tests and scripts wait for this line before they connect
+        print(f"serving {args.input} ({info['width']}x{info['height']}) on {info['url']}; "
+              "waiting for a client", flush=True)
+
+    summary = serve_recording(args.input, args.port, host=args.host, speed=args.speed, loop=args.loop,
+                              on_listening=listening)
+    print(f"sent {summary['events']} events in {summary['packets']} packets, {summary['passes']} pass(es), "
+          f"{summary['seconds']:.3f} s; send lag p99 {summary['send_lag_p99_ms']} ms "
+          f"(stopped: {summary['stopped']})")
+    if args.json:
+        print(json.dumps(summary))
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # The NetworkWriter cannot be destroyed while a client is connected (siamevent.live.replay);
+    # ending the process closes its sockets, and the clients then see the end of the stream.
+    os._exit(0)

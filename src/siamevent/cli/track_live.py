@@ -1,0 +1,54 @@
+"""The live branch of ``siamevent track``: ``dv://HOST:PORT`` and ``camera[:SERIAL]`` inputs (not a subcommand)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from siamevent.errors import TrackingError
+from siamevent.live.sources import is_live_input  # re-exported for cli/track.py
+
+__all__ = ["is_live_input", "reject_live_options", "run_live_input"]
+
+
+def reject_live_options(args: argparse.Namespace) -> None:
+    """``--json-lines`` and ``--duration-s`` mean nothing for a file: a one-line error rather than silence."""
+    if args.json_lines or args.duration_s is not None:
+        raise TrackingError(
+            f"{args.input}: --json-lines and --duration-s apply to live inputs (dv://HOST:PORT, camera[:SERIAL]) only"
+        )
+
+
+def run_live_input(args: argparse.Namespace, make_tracker) -> int:
+    """Check the options, load the tracker (``make_tracker()``), connect, track, print the summary."""
+    from siamevent.io_utils import check_output_file
+    from siamevent.live import require_dv
+    from siamevent.live.loop import every_ms_to_us, track_live
+    from siamevent.live.sources import parse_live_input
+
+    parse_live_input(args.input)  # a malformed URL fails before the network is loaded
+    require_dv()
+    if args.timestamps is not None:
+        raise TrackingError(f"{args.input}: a live stream takes --every-ms N, not --timestamps")
+    if args.video is not None:
+        raise TrackingError(f"{args.input}: --video needs the whole recording; it does not apply to a live stream")
+    if args.init is None:
+        raise TrackingError(f"{args.input}: a live stream has no ground truth; pass --init x,y,w,h")
+    if args.every_ms is None:
+        raise TrackingError(f"{args.input}: pass --every-ms N, the update interval on the stream's clock")
+    every_ms_to_us(args.every_ms)
+    check_output_file(args.out, "--out")
+    if args.duration_s is not None and not args.duration_s > 0:
+        raise TrackingError(f"--duration-s must be positive, got {args.duration_s}")
+    # Load the network before connecting: a stream that starts on connection
+    # (siamevent replay) would otherwise queue events while the weights load.
+    tracker = make_tracker()
+    summary = track_live(args.input, args.out, init_box=args.init, every_ms=args.every_ms, tracker=tracker,
+                         json_lines=sys.stdout if args.json_lines else None, duration_s=args.duration_s)
+    print(f"{summary['updates']} updates ({summary['skipped']} skipped), latency p50 {summary['latency_p50_ms']} ms "
+          f"/ p99 {summary['latency_p99_ms']} ms, {summary['fps']} fps -> {summary['out']} "
+          f"(stopped: {summary['stopped']})", flush=True)
+    if args.json:
+        print(json.dumps(summary), flush=True)
+    return 0
