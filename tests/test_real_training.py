@@ -169,3 +169,24 @@ def test_train_cli_split_and_validation_flags(split_dir, tmp_path, capsys):
     assert main(["train", "--config", "fast", "--out", str(tmp_path / "x"), "--split", "train"]) == 1
     assert "--split NAME needs --data DIR" in capsys.readouterr().err
 
+
+
+def test_checkpoints_carry_a_checksum_verified_on_load_and_refuse_nan_weights(tmp_path):
+    from siamevent.errors import CheckpointError
+    from siamevent.training.checkpoint import read_checkpoint
+    from siamevent.training.config import preset
+
+    config = preset("fast")
+    net = SiamEventNet(config.model)
+    path = save_checkpoint(tmp_path / "model.pt", net, config)
+    assert len(read_checkpoint(path)["checksum"]) == 64
+    payload = torch.load(path, weights_only=True)
+    payload["model"]["head.bias"] += 1.0  # a flipped value the zip container does not notice
+    torch.save(payload, tmp_path / "edited.pt")
+    with pytest.raises(CheckpointError, match="checksum"):
+        read_checkpoint(tmp_path / "edited.pt")
+    with torch.no_grad():
+        net.head.bias.fill_(float("nan"))
+    with pytest.raises(CheckpointError, match="NaN"):
+        save_checkpoint(tmp_path / "nan.pt", net, config)
+    assert not (tmp_path / "nan.pt").exists()

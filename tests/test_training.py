@@ -289,6 +289,7 @@ def test_corrupt_and_truncated_checkpoints_raise(saved_checkpoint, tmp_path):
 def _rewrite(path: Path, out: Path, edit) -> Path:
     payload = torch.load(path, weights_only=True)
     edit(payload)
+    payload.pop("checksum", None)  # as in checkpoints written before checksums, so the key and shape checks speak
     torch.save(payload, out)
     return out
 

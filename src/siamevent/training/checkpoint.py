@@ -8,6 +8,8 @@ Layout of the saved dict::
     model           the SiamEventNet state dict
     optimizer       (resume checkpoints) the SGD state dict
     trainer         (resume checkpoints) {"epoch", "step", "global_step", "torch_rng", "cuda_rng"}
+    checksum        SHA-256 of the model tensors (names, dtypes, shapes, bytes), verified on
+                    load; checkpoints written before it existed have none and load as before
 
 Only tensors, strings, numbers and containers are stored, so ``torch.load`` runs
 with ``weights_only=True`` and never executes pickled code. Every failure to
@@ -16,6 +18,7 @@ read or match raises :class:`~siamevent.errors.CheckpointError` saying what is w
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import pickle
@@ -34,6 +37,16 @@ VERSION = 1
 _SHOWN = 8
 
 
+def tensor_checksum(state: dict[str, torch.Tensor]) -> str:
+    """SHA-256 over a state dict's names, dtypes, shapes and bytes, in name order."""
+    digest = hashlib.sha256()
+    for name in sorted(state):
+        tensor = state[name].detach().cpu().contiguous()
+        digest.update(f"{name}|{tensor.dtype}|{tuple(tensor.shape)}|".encode())
+        digest.update(tensor.reshape(-1).view(torch.uint8).numpy().tobytes() if tensor.numel() else b"")
+    return digest.hexdigest()
+
+
 def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, config: ExperimentConfig, *,
                     optimizer: torch.optim.Optimizer | None = None,
                     trainer_state: dict[str, Any] | None = None) -> Path:
@@ -46,6 +59,13 @@ def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, config: Exp
         "config": json.dumps(config.to_dict()),
         "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
     }
+    non_finite = [k for k, v in payload["model"].items() if v.is_floating_point() and not torch.isfinite(v).all()]
+    if non_finite:
+        raise CheckpointError(
+            f"{path}: not written: the weights hold NaN or infinite values ({_listing(non_finite)}); "
+            "the training diverged"
+        )
+    payload["checksum"] = tensor_checksum(payload["model"])
     if optimizer is not None:
         payload["optimizer"] = optimizer.state_dict()
     if trainer_state is not None:
@@ -78,6 +98,10 @@ def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     for key in ("config", "model"):
         if key not in payload:
             raise CheckpointError(f"{path}: checkpoint lacks its '{key}' entry (truncated or hand-edited?)")
+    if "checksum" in payload and (
+        not isinstance(payload["model"], dict) or tensor_checksum(payload["model"]) != payload["checksum"]
+    ):
+        raise CheckpointError(f"{path}: the weights do not match the checkpoint's checksum (corrupted file?)")
     try:
         payload["config"] = ExperimentConfig.from_dict(json.loads(payload["config"]), where=f"{path}:config")
     except (ConfigError, json.JSONDecodeError, TypeError) as exc:
