@@ -33,8 +33,18 @@ COMMAND_MODULES = (
 )
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse, with usage errors cut to one short line (argparse quotes the whole bad value)."""
+
+    def error(self, message: str):
+        one_line = " ".join(str(message).split())
+        if len(one_line) > MAX_MESSAGE_CHARS:
+            one_line = one_line[:MAX_MESSAGE_CHARS] + "..."
+        super().error(one_line)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="siamevent",
         description="Event-camera object tracking with Siamese networks (SiamEvent).",
     )

@@ -33,7 +33,7 @@ COLUMN_ALIASES = {
     "ts": "t", "time": "t", "timestamp": "t", "timestamps": "t",
     "pol": "p", "polarity": "p", "on": "p",
 }
-HEADER_KEY = re.compile(r"\b(width|height|columns|t_unit)\s*[=:]\s*([\w,]+)")
+HEADER_KEY = re.compile(r"\b(width|height|columns|t_unit|num_events)\s*[=:]\s*([\w,]+)")
 
 
 def parse_columns(spec: str | Sequence[str], *, source=None) -> tuple[str, ...]:
@@ -123,12 +123,25 @@ def read_text(
     width = _declared_size(path, declared, "width") if width is None else width
     height = _declared_size(path, declared, "height") if height is None else height
 
+    last_line = text.rstrip("\n").rsplit("\n", 1)[-1].strip()
+    if text and not text.endswith("\n") and last_line.startswith("#"):
+        # our writer ends every line, its header too: a comment cut short is a cut file
+        warn_truncated(path, "the file ends inside a comment line")
     if data_lines and not text.endswith("\n"):
         last_lineno, last = data_lines[-1]
         count = len(last.split(delimiter) if delimiter else last.split())
         if count < len(names):
             warn_truncated(path, f"last line {last_lineno} has {count} of {len(names)} values")
             data_lines = data_lines[:-1]
+    declared_count = _declared_size(path, declared, "num_events")
+    if declared_count is not None and len(data_lines) != declared_count:
+        # Our writer states the count, so a file cut at a line boundary (which leaves
+        # only whole lines, even none) is noticed too.
+        if len(data_lines) > declared_count:
+            raise EventFormatError(
+                path, f"holds {len(data_lines):,} event lines but its header declares num_events={declared_count:,}"
+            )
+        warn_truncated(path, f"holds {len(data_lines):,} of the {declared_count:,} events its header declares")
     if not data_lines:
         return EventStream.empty(width or 0, height or 0)
 
@@ -176,7 +189,8 @@ def write_text(stream: EventStream, path, *, t_unit: str = DEFAULT_TIME_UNIT, bl
         raise EventFormatError(path, f"t_unit {t_unit!r} cannot be written exactly; use s, ms or us")
     with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as handle:
         handle.write(
-            f"# siamevent events: columns=t,x,y,p t_unit={t_unit} width={stream.width} height={stream.height}\n"
+            f"# siamevent events: columns=t,x,y,p t_unit={t_unit} width={stream.width} height={stream.height} "
+            f"num_events={len(stream)}\n"
         )
         events = stream.events
         for start in range(0, len(events), block):

@@ -1,0 +1,112 @@
+"""Peak memory of ``siamevent track`` on a large HDF5 file: does it stay bounded?
+
+Writes a generated file of ``--events`` events (10^8 by default: uniform noise on a
+640x480 sensor at ``--rate`` events/s, plus a bright square moving through it) chunk by
+chunk into a temporary folder, runs
+
+    siamevent track FILE --init X,Y,W,H --timestamps TS.txt --out BOXES.txt --threads 1
+
+in a subprocess for the first ``--track-seconds`` of it, and prints the subprocess's
+peak resident memory (``getrusage(RUSAGE_CHILDREN).ru_maxrss``, measured in a wrapper
+process that runs only that one command). ``--compare-whole-read`` also measures a
+subprocess that only calls ``read_events(FILE)``, what tracking used to do first.
+The file is deleted at the end.
+
+    python benchmarks/bench_memory.py                 # 10^8 events, ~1.3 GB of events
+    python benchmarks/bench_memory.py --events 2e7 --compare-whole-read
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+WIDTH, HEIGHT = 640, 480
+WRITE_CHUNK = 2_000_000
+SQUARE = 40
+
+
+def write_recording(path: Path, num_events: int, rate_hz: float, seed: int = 0) -> float:
+    """Write ``num_events`` events at ``rate_hz``; returns the duration in seconds."""
+    from siamevent.events.container import EventStream
+    from siamevent.events.hdf5 import hdf5_event_writer
+
+    rng = np.random.default_rng(seed)
+    step_us = 1e6 / rate_hz
+    with hdf5_event_writer(path, WIDTH, HEIGHT) as append:
+        for start in range(0, num_events, WRITE_CHUNK):
+            n = min(WRITE_CHUNK, num_events - start)
+            t = np.floor((start + np.arange(n)) * step_us).astype(np.int64)
+            x = rng.integers(0, WIDTH, n)
+            y = rng.integers(0, HEIGHT, n)
+            # a fifth of the events lie on the edges of a square moving right at 50 px/s
+            on_square = rng.random(n) < 0.2
+            cx = 100 + (t[on_square] * 5e-5) % (WIDTH - 200)
+            side = rng.integers(0, 4, on_square.sum())
+            along = rng.uniform(-SQUARE / 2, SQUARE / 2, on_square.sum())
+            ex = np.where(side < 2, cx + np.where(side == 0, -1, 1) * SQUARE / 2, cx + along)
+            ey = np.where(side < 2, HEIGHT / 2 + along, HEIGHT / 2 + np.where(side == 2, -1, 1) * SQUARE / 2)
+            x[on_square] = np.clip(np.rint(ex), 0, WIDTH - 1)
+            y[on_square] = np.clip(np.rint(ey), 0, HEIGHT - 1)
+            append(EventStream.from_arrays(x, y, t, rng.integers(0, 2, n), WIDTH, HEIGHT))
+    return num_events / rate_hz
+
+
+def peak_rss_bytes(command: list[str]) -> tuple[int, float]:
+    """Peak RSS of ``command``, measured in a wrapper that waits for it alone; and its seconds."""
+    wrapper = (
+        "import resource, subprocess, sys, time\n"
+        "start = time.perf_counter()\n"
+        "code = subprocess.run(sys.argv[1:]).returncode\n"
+        "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, time.perf_counter() - start, code)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", wrapper, *command], capture_output=True, text=True, check=True)
+    kib, seconds, code = out.stdout.split()[-3:]
+    if int(code) != 0:
+        raise SystemExit(f"command failed ({code}): {' '.join(command)}\n{out.stderr[-2000:]}")
+    return int(kib) * 1024, float(seconds)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--events", type=float, default=1e8, help="events in the file (default 1e8)")
+    parser.add_argument("--rate", type=float, default=1e6, help="events per second (default 1e6)")
+    parser.add_argument("--track-seconds", type=float, default=2.0, help="span tracked from the start (default 2)")
+    parser.add_argument("--every-ms", type=float, default=10.0, help="box interval (default 10 ms)")
+    parser.add_argument("--compare-whole-read", action="store_true", help="also measure read_events(FILE)")
+    parser.add_argument("--tmp", default=None, help="folder for the file (default: the system temp folder)")
+    args = parser.parse_args()
+
+    folder = Path(tempfile.mkdtemp(prefix="siamevent-bench-memory-", dir=args.tmp))
+    try:
+        path = folder / "large.h5"
+        start = time.perf_counter()
+        duration = write_recording(path, int(args.events), args.rate)
+        print(f"wrote {int(args.events):,} events ({duration:.1f} s of recording, "
+              f"{path.stat().st_size / 2**30:.2f} GiB) in {time.perf_counter() - start:.1f} s")
+        times = np.arange(20_000, int(args.track_seconds * 1e6) + 1, int(args.every_ms * 1000))
+        (folder / "ts.txt").write_text("".join(f"{t}\n" for t in times))
+        init = f"{100 - SQUARE // 2 - 4},{HEIGHT // 2 - SQUARE // 2 - 4},{SQUARE + 8},{SQUARE + 8}"
+        track = [sys.executable, "-m", "siamevent.cli", "track", str(path), "--init", init,
+                 "--timestamps", str(folder / "ts.txt"), "--out", str(folder / "boxes.txt"), "--threads", "1"]
+        print("command:", " ".join(["siamevent", *track[3:]]))
+        peak, seconds = peak_rss_bytes(track)
+        print(f"siamevent track, {len(times)} boxes over the first {args.track_seconds:g} s: "
+              f"peak RSS {peak / 2**20:,.0f} MiB ({seconds:.1f} s)")
+        if args.compare_whole_read:
+            read = [sys.executable, "-c", f"from siamevent.events.io import read_events; read_events({str(path)!r})"]
+            peak_read, seconds_read = peak_rss_bytes(read)
+            print(f"read_events of the whole file: peak RSS {peak_read / 2**20:,.0f} MiB ({seconds_read:.1f} s)")
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
