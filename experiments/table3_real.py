@@ -4,7 +4,8 @@ Every variant is the ``fast`` network trained by exactly the same command on the
 real-video pairs (the ``train`` split, GT-interval search windows, the tracker's density
 cap), from the same start (the backbone and head of the SiamFC frames network trained on
 those videos, ``--init-backbone``), for the same number of steps; only
-``model.representation`` / ``model.input_norm`` differ. The score is the best ``val``
+``model.representation`` / ``model.input_norm`` differ (and, for the variants that test
+them, the start or the training density cap: see ``VARIANTS``). The score is the best ``val``
 success of the run, tracked with the ``fast`` tracker preset (``--val``). The test videos
 are never used.
 
@@ -12,7 +13,7 @@ Runs that already finished are read back, an interrupted one is resumed, so the
 script can be restarted at any time:
 
     python experiments/table3_real.py --data ../out/train_sim --init-backbone runs/siamfc_real/best.pt \\
-        --out runs/table3_real [--steps 300] [--variants count2 count2:mean est ...]
+        --out runs/table3_real [--steps 300] [--variants count1 count2 voxel2 est count2-mean ...]
 """
 
 from __future__ import annotations
@@ -31,13 +32,21 @@ REAL_PAIR_SETTINGS = (
     "train.pairs.max_gap_us=3000000",
     "train.pairs.max_search_density=0.15",
 )
-DEFAULT_VARIANTS = ("count1", "count2", "voxel2", "est", "count2:mean", "count2:log")
 PAIRS_PER_STEP = 8
-
-
-def variant_settings(variant: str) -> list[str]:
-    representation, _, norm = variant.partition(":")
-    return [f"model.representation={representation}", f"model.input_norm={norm or 'none'}"]
+SHIPPED_FAST = REPO_ROOT / "src" / "siamevent" / "weights" / "fast" / "model.pt"
+#: name -> (settings beyond the shared ones, start: "siamfc" = --init-backbone, "scratch", or a checkpoint)
+VARIANTS = {
+    "count1": (["model.representation=count1"], "siamfc"),
+    "count2": (["model.representation=count2"], "siamfc"),
+    "voxel2": (["model.representation=voxel2"], "siamfc"),
+    "est": (["model.representation=est"], "siamfc"),
+    "count2-mean": (["model.representation=count2", "model.input_norm=mean"], "siamfc"),
+    "count2-log": (["model.representation=count2", "model.input_norm=log"], "siamfc"),
+    "count2-scratch": (["model.representation=count2"], "scratch"),
+    "count2-nocap": (["model.representation=count2", "train.pairs.max_search_density=0"], "siamfc"),
+    "est-shipped": (["model.representation=est"], str(SHIPPED_FAST)),
+}
+DEFAULT_VARIANTS = ("count1", "count2", "voxel2", "est")
 
 
 def train_command(variant: str, args: argparse.Namespace, out: Path) -> list[str]:
@@ -45,11 +54,15 @@ def train_command(variant: str, args: argparse.Namespace, out: Path) -> list[str
         "siamevent", "train", "--config", "fast", "--out", str(out), "--data", str(args.data), "--split", "train",
         "--val", str(args.data), "--val-split", "val", "--val-every", str(args.val_every),
         "--epochs", "1", "--epoch-size", str(args.steps * PAIRS_PER_STEP),
-        "--init-backbone", str(args.init_backbone),
         "--set", f"train.lr_initial={args.lr}", "--set", f"train.lr_final={args.lr}",
         "--set", "train.num_workers=1", "--set", f"train.num_threads={args.threads}", "--no-progress",
     ]
-    for setting in (*variant_settings(variant), *REAL_PAIR_SETTINGS):
+    settings, start = VARIANTS[variant]
+    if start == "siamfc":
+        command += ["--init-backbone", str(args.init_backbone)]
+    elif start != "scratch":
+        command += ["--init-weights", start]
+    for setting in (*REAL_PAIR_SETTINGS, *settings):  # a variant's own settings come last and win
         command += ["--set", setting]
     return command
 
@@ -74,8 +87,8 @@ def main() -> int:
     parser.add_argument("--data", type=Path, required=True, help="simulated ../shared/data/train with splits.json")
     parser.add_argument("--init-backbone", type=Path, required=True)
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--variants", nargs="+", default=list(DEFAULT_VARIANTS),
-                        help="REPRESENTATION[:NORM] each (default: %(default)s)")
+    parser.add_argument("--variants", nargs="+", default=list(DEFAULT_VARIANTS), choices=sorted(VARIANTS),
+                        help="variants to train and score (default: %(default)s)")
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--val-every", type=int, default=150)
     parser.add_argument("--lr", type=float, default=0.005)
@@ -84,7 +97,7 @@ def main() -> int:
 
     args.out.mkdir(parents=True, exist_ok=True)
     for variant in args.variants:
-        out = args.out / variant.replace(":", "-")
+        out = args.out / variant
         if read_run(out) is not None:
             continue
         command = train_command(variant, args, out)
@@ -99,11 +112,11 @@ def main() -> int:
 
     print(f"\nTable III on real video: {args.steps} steps x {PAIRS_PER_STEP} pairs each, from {args.init_backbone}, "
           f"val success with the fast tracker preset")
-    header = f"{'variant':<14} {'best val':>8} {'at step':>7} {'final val':>9} {'loss (last 50)':>14} {'train s':>8}"
+    header = f"{'variant':<14} {'best val':>8} {'at step':>7} {'final val':>9} {'loss (last 50)':>14} {'wall s':>8}"
     print(header)
     print("-" * len(header))
     for variant in args.variants:
-        run = read_run(args.out / variant.replace(":", "-"))
+        run = read_run(args.out / variant)
         print(f"{variant:<14} {run['best_val']:>8.3f} {run['best_step']:>7} {run['final_val']:>9.3f} "
               f"{run['loss_last50']:>14.4f} {run['train_s']:>8.0f}")
     return 0
