@@ -1,0 +1,137 @@
+"""Live tracking latency: a dense recording served by ``siamevent replay``, tracked through ``dv://``.
+
+By default the recording is the shared video ``otb_crossing`` turned into events
+(``/work/out/shared_sim/otb_crossing`` when that simulated dataset exists, else
+``siamevent simulate`` into the work folder), written to AEDAT 4 with dv-processing,
+so the server reads a camera-format file. For each speed it starts ``siamevent
+replay --speed S`` on a free loopback port and runs the live loop
+(``siamevent.live.loop.track_live``) with the shipped ``fast`` weights, then prints
+
+* ``updates`` processed and ``skipped`` (due updates passed over because the tracker was behind), and their fraction;
+* latency p50 / p99 / max: wall time from an update's due time (arrival of the batch that completes its window) to its box being written;
+* ``fps``: processed updates per wall second; ``compute fps``: per second of update compute;
+* the replay server's send lag p99 (how late it sent events against their schedule).
+
+The init box is the sequence's first GT row, used at the first event; the figures are about speed, not accuracy.
+
+    python benchmarks/bench_live.py [--speeds 1 4] [--every-ms 40] [--threads 1] [--work /tmp/bench_live]
+    python benchmarks/bench_live.py --recording REC.aedat4 --init x,y,w,h
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = Path(os.environ.get("SIAMEVENT_DATA", REPO.parent / "shared" / "data"))
+DEFAULT_VIDEO = SHARED / "frames" / "otb_crossing"
+SIMULATED = Path("/work/out/shared_sim/otb_crossing")
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def simulated_sequence(work: Path) -> Path:
+    from siamevent.data.sequence import is_sequence_dir
+
+    if SIMULATED.is_dir() and is_sequence_dir(SIMULATED):
+        return SIMULATED
+    out = work / "otb_crossing"
+    if not (out.is_dir() and is_sequence_dir(out)):
+        subprocess.run([sys.executable, "-m", "siamevent.cli", "simulate", str(DEFAULT_VIDEO), "--out", str(out)],
+                       check=True)
+    return out
+
+
+def write_aedat4(stream, path: Path) -> None:
+    """``stream`` as an AEDAT 4 file written by dv-processing (events only)."""
+    import dv_processing as dv
+
+    from siamevent.live.sources import events_to_dv
+
+    config = dv.io.MonoCameraWriter.EventOnlyConfig("siamevent-bench", (stream.width, stream.height))
+    writer = dv.io.MonoCameraWriter(str(path), config)
+    for start in range(0, len(stream), 100_000):
+        writer.writeEvents(events_to_dv(stream.events[start:start + 100_000]))
+    del writer  # closes the file
+
+
+def replay(path: Path, port: int, speed: float) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-m", "siamevent.cli", "replay", str(path), "--port", str(port),
+                             "--speed", str(speed), "--json"], stdout=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()
+    if "waiting for a client" not in line:
+        proc.kill()
+        raise SystemExit(f"replay did not start: {line!r}")
+    return proc
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--recording", default=None, help="event file to replay (default: simulated otb_crossing)")
+    parser.add_argument("--init", default=None, metavar="x,y,w,h", help="init box (needed with --recording)")
+    parser.add_argument("--speeds", nargs="+", type=float, default=[1.0, 4.0])
+    parser.add_argument("--every-ms", type=float, default=40.0, help="update interval on the stream clock (default 40)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads for the tracker (default 1)")
+    parser.add_argument("--work", default=None, help="folder for the simulated sequence and the AEDAT 4 file")
+    args = parser.parse_args()
+
+    import json
+
+    from siamevent.data.sequence import Sequence
+    from siamevent.events.io import read_events
+    from siamevent.live.loop import track_live
+    from siamevent.tracking.siamevent_tracker import SiamEventTracker
+
+    work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_live_"))
+    work.mkdir(parents=True, exist_ok=True)
+    if args.recording is None:
+        sequence = Sequence(simulated_sequence(work))
+        stream = sequence.events()
+        init = tuple(float(v) for v in sequence.init_box)
+        recording = work / "otb_crossing.aedat4"
+        write_aedat4(stream, recording)
+        if not (read_events(recording).events == stream.events).all():
+            raise SystemExit(f"{recording}: does not read back as the sequence's events")
+        origin = f"{sequence.path} -> {recording}"
+    else:
+        if args.init is None:
+            raise SystemExit("--recording needs --init x,y,w,h")
+        recording = Path(args.recording)
+        stream = read_events(recording)
+        init = tuple(float(v) for v in args.init.split(","))
+        origin = str(recording)
+    duration_s = (stream.t_last - stream.t_first) / 1e6
+    print(f"recording {origin}: {len(stream)} events, {stream.width}x{stream.height}, {duration_s:.2f} s, "
+          f"{len(stream) / duration_s / 1e6:.3f} M ev/s; init {init}; every {args.every_ms:g} ms; "
+          f"fast preset, {args.threads} torch thread(s); load average {os.getloadavg()[0]:.2f}")
+
+    tracker = SiamEventTracker.from_pretrained("fast", num_threads=args.threads)
+    for speed in args.speeds:
+        port = free_port()
+        server = replay(recording, port, speed)
+        summary = track_live(f"dv://127.0.0.1:{port}", work / f"live_{speed:g}x.txt", init_box=init,
+                             every_ms=args.every_ms, tracker=tracker)
+        served, _ = server.communicate(timeout=60)
+        lag = json.loads(served.strip().splitlines()[-1])["send_lag_p99_ms"]
+        print(f"  {speed:g}x: {summary['updates']} updates, {summary['skipped']} skipped "
+              f"({summary['skipped_fraction']:.3f}), latency p50 {summary['latency_p50_ms']} ms / "
+              f"p99 {summary['latency_p99_ms']} ms / max {summary['latency_max_ms']} ms, {summary['fps']} fps "
+              f"(compute {summary['compute_fps']} fps), edge-detector pauses {summary['paused']}, "
+              f"buffer peak {summary['buffer_peak_events']} events; replay send lag p99 {lag} ms; "
+              f"load average {os.getloadavg()[0]:.2f}")
+        time.sleep(0.5)
+
+
+if __name__ == "__main__":
+    main()
