@@ -26,6 +26,7 @@ counts), or when the end of the stream was seen.
 from __future__ import annotations
 
 import json
+import os
 import queue
 import signal
 import threading
@@ -342,6 +343,23 @@ def run_live(source: EventSource, tracker, init_box, every_ms: float, out, *,
     return run.summary()
 
 
+def prefer_workqueue_threads() -> None:
+    """Use numba's ``workqueue`` threading layer unless one is chosen (``NUMBA_THREADING_LAYER``) or running.
+
+    With numba's default ``omp`` layer, its OpenMP team and torch's share libgomp,
+    and for the first seconds after numba starts its threads each network update
+    ran with a second thread spinning beside it: 265-294 ms per ``fast`` update
+    against 27-44 ms with ``workqueue``, measured on the same 2-core machine
+    (docs/performance.md, "Live tracking"). The embedding runs on plain threads
+    either way (``siamevent.representations.fast``), so the boxes do not change.
+    Has no effect once numba's threads are running.
+    """
+    import numba
+
+    if not os.environ.get("NUMBA_THREADING_LAYER"):
+        numba.config.THREADING_LAYER = "workqueue"
+
+
 def warm_up(tracker, updates: int = 3) -> None:
     """Run an init and a few updates on synthetic events before the stream starts.
 
@@ -370,6 +388,7 @@ def track_live(spec: str, out, *, init_box, every_ms: float, tracker, json_lines
     if every_ms is None:
         raise TrackingError(f"{spec}: pass --every-ms N (a live stream has no timestamps file)")
     every_ms_to_us(every_ms)
+    prefer_workqueue_threads()
     warm_up(tracker)
     with open_source(spec) as source:
         check_init_box(init_box, source.width, source.height)
