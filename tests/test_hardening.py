@@ -129,7 +129,8 @@ def test_real_aedat2_wrap_still_unwraps(tmp_path):
 
 def test_aedat2_cut_inside_header_warns_instead_of_silently_empty(tmp_path):
     (tmp_path / "h.aedat").write_bytes(b"#!AER-DAT2.0\r\n# Start-Time: 2015-0")
-    with pytest.warns(TruncatedFileWarning, match="inside its header"):
+    with pytest.warns(TruncatedFileWarning, match="inside its header"), \
+            pytest.warns(EmptyEventFileWarning, match="decoded 0 events"):
         assert len(read_events(tmp_path / "h.aedat")) == 0
 
 
@@ -368,3 +369,27 @@ def test_evaluate_into_a_locked_out_fails_at_once(tmp_path, capsys):
         assert _evaluate(dataset, out) == 1
     assert "another siamevent run" in one_error_line(capsys, "evaluate")
     assert not (out / "results.json").exists()
+
+
+def test_init_box_wholly_outside_the_sensor_is_refused_and_negative_corner_accepted(tmp_path, capsys):
+    write_events(small_stream(), tmp_path / "e.h5")
+    common = ["--every-ms", "10", "--out", str(tmp_path / "b.txt"), "--threads", "1"]
+    assert main(["track", str(tmp_path / "e.h5"), "--init", "-100,-100,20,20", *common]) == 1
+    assert "lies wholly outside the 32x24 sensor" in one_error_line(capsys, "track")
+    assert main(["track", str(tmp_path / "e.h5"), "--init", "-4,-4,12,12", *common]) == 0
+    assert len(read_boxes(tmp_path / "b.txt")) == 5
+
+
+@pytest.mark.parametrize("every_ms", ["nan", "inf", "-5"])
+def test_render_and_track_refuse_bad_every_ms_in_one_line(tmp_path, capsys, every_ms):
+    write_events(small_stream(), tmp_path / "e.h5")
+    assert main(["render", str(tmp_path / "e.h5"), "--every-ms", every_ms, "--out", str(tmp_path / "v.mp4")]) != 0
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("siamevent render: error:")
+
+
+def test_convert_checks_its_output_before_reading(tmp_path, capsys):
+    write_events(small_stream(), tmp_path / "e.h5")
+    (tmp_path / "blocker").write_text("")
+    assert main(["convert", str(tmp_path / "e.h5"), str(tmp_path / "blocker" / "out.h5")]) == 1
+    assert "OUT " in one_error_line(capsys, "convert")

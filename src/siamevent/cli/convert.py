@@ -19,7 +19,9 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from siamevent.events.io import convert_events
+    from siamevent.io_utils import check_output_file
 
+    check_output_file(args.output, "OUT")  # before reading a file of hours, not after
     with one_line_warnings("convert"):
         written = convert_events(args.input, args.output, **read_options(args))
     print(f"wrote {written['num_events']:,} events ({written['width']} x {written['height']}) to {written['path']}")
