@@ -10,6 +10,7 @@ replay --speed S`` on a free loopback port and runs the live loop
 * ``updates`` processed and ``skipped`` (due updates passed over because the tracker was behind), and their fraction;
 * latency p50 / p99 / max: wall time from an update's due time (arrival of the batch that completes its window) to its box being written;
 * ``fps``: processed updates per wall second; ``compute fps``: per second of update compute;
+* update p99 wall / cpu: an update's wall time against its thread's CPU time (a wide gap: waiting for a core);
 * the replay server's send lag p99 (how late it sent events against their schedule).
 
 The init box is the sequence's first GT row, used at the first event; the figures are about speed, not accuracy.
@@ -127,7 +128,8 @@ def main() -> None:
         print(f"  {speed:g}x: {summary['updates']} updates, {summary['skipped']} skipped "
               f"({summary['skipped_fraction']:.3f}), latency p50 {summary['latency_p50_ms']} ms / "
               f"p99 {summary['latency_p99_ms']} ms / max {summary['latency_max_ms']} ms, {summary['fps']} fps "
-              f"(compute {summary['compute_fps']} fps), edge-detector pauses {summary['paused']}, "
+              f"(compute {summary['compute_fps']} fps), update p99 wall {summary['update_wall_p99_ms']} ms / "
+              f"cpu {summary['update_cpu_p99_ms']} ms, edge-detector pauses {summary['paused']}, "
               f"buffer peak {summary['buffer_peak_events']} events; replay send lag p99 {lag} ms; "
               f"load average {os.getloadavg()[0]:.2f}")
         time.sleep(0.5)

@@ -207,6 +207,10 @@ class StopSignals:
             signal.signal(signum, handler)
 
 
+def _p99_ms(seconds: list) -> float | None:
+    return round(float(np.percentile(np.asarray(seconds) * 1000.0, 99)), 2) if seconds else None
+
+
 @dataclass
 class LiveRun:
     """What one live run did; :meth:`summary` is what ``siamevent track`` prints."""
@@ -220,6 +224,7 @@ class LiveRun:
     stopped: str = ""
     latencies_s: list = field(default_factory=list)
     compute_s: list = field(default_factory=list)
+    compute_cpu_s: list = field(default_factory=list)
     first_row_wall: float | None = None
     last_row_wall: float | None = None
     buffer_peak_events: int = 0
@@ -240,6 +245,10 @@ class LiveRun:
             "latency_max_ms": round(float(lat.max()), 2) if len(lat) else None,
             "fps": round(updates / span, 2) if span > 0 else None,
             "compute_fps": round(updates / compute, 2) if compute > 0 else None,
+            # an update's wall time against its thread's CPU time: a wide gap means the
+            # process waited for a core (a busy machine), not that the update is slow
+            "update_wall_p99_ms": _p99_ms(self.compute_s),
+            "update_cpu_p99_ms": _p99_ms(self.compute_cpu_s),
             "paused": self.paused,
             "buffer_peak_events": self.buffer_peak_events,
             "t_first_us": self.t_first,
@@ -329,9 +338,10 @@ def run_live(source: EventSource, tracker, init_box, every_ms: float, out, *,
             elif due_k > done_k:
                 k, skipped = due_k, due_k - done_k - 1
                 t_prev, t_now = clock.time(done_k), clock.time(k)
-                start = time.perf_counter()
+                start, start_cpu = time.perf_counter(), time.thread_time()
                 box = tracker.update(tracker.window(buffer.stream(), t_prev, t_now), t_now)
                 run.compute_s.append(time.perf_counter() - start)
+                run.compute_cpu_s.append(time.thread_time() - start_cpu)
                 run.latencies_s.append(write_row(t_now, box, due_at, skipped))
                 run.skipped += skipped
                 done_k = k
