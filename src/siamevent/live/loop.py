@@ -358,11 +358,10 @@ def prefer_workqueue_threads() -> None:
 
     With numba's default ``omp`` layer, its OpenMP team and torch's share libgomp,
     and for the first seconds after numba starts its threads each network update
-    ran with a second thread spinning beside it: 265-294 ms per ``fast`` update
-    against 27-44 ms with ``workqueue``, measured on the same 2-core machine
-    (docs/performance.md, "Live tracking"). The embedding runs on plain threads
-    either way (``siamevent.representations.fast``), so the boxes do not change.
-    Has no effect once numba's threads are running.
+    ran with a second native thread spinning beside it, several times slower
+    (docs/performance.md, "Live tracking", has the benchmark runs before and after).
+    The embedding runs on plain threads either way (``siamevent.representations.fast``),
+    so the boxes do not change. Has no effect once numba's threads are running.
     """
     import numba
 
