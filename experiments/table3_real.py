@@ -45,6 +45,9 @@ VARIANTS = {
     "count2-scratch": (["model.representation=count2"], "scratch"),
     "count2-nocap": (["model.representation=count2", "train.pairs.max_search_density=0"], "siamfc"),
     "est-shipped": (["model.representation=est"], str(SHIPPED_FAST)),
+    # distilled from the frames network it starts from (train.distill_from is set to --init-backbone)
+    "count2-distill": (["model.representation=count2", "DISTILL"], "siamfc"),
+    "count2-mean-distill": (["model.representation=count2", "model.input_norm=mean", "DISTILL"], "siamfc"),
 }
 DEFAULT_VARIANTS = ("count1", "count2", "voxel2", "est")
 
@@ -63,6 +66,8 @@ def train_command(variant: str, args: argparse.Namespace, out: Path) -> list[str
     elif start != "scratch":
         command += ["--init-weights", start]
     for setting in (*REAL_PAIR_SETTINGS, *settings):  # a variant's own settings come last and win
+        if setting == "DISTILL":
+            setting = f"train.distill_from={args.init_backbone}"
         command += ["--set", setting]
     return command
 

@@ -190,3 +190,39 @@ def test_checkpoints_carry_a_checksum_verified_on_load_and_refuse_nan_weights(tm
     with pytest.raises(CheckpointError, match="NaN"):
         save_checkpoint(tmp_path / "nan.pt", net, config)
     assert not (tmp_path / "nan.pt").exists()
+
+
+def test_distillation_pulls_event_features_toward_a_frozen_frames_network(split_dir, tmp_path):
+    from siamevent.training.trainer import train
+
+    frames_model = ModelConfig(representation="frames", exemplar_size=95, instance_size=127, width_mult=0.25)
+    frames_config = tiny_config(split_dir).replace(model=frames_model)
+    torch.manual_seed(4)
+    teacher = SiamEventNet(frames_model)
+    teacher_path = save_checkpoint(tmp_path / "teacher.pt", teacher, frames_config)
+    before = {k: v.clone() for k, v in teacher.state_dict().items()}
+
+    config = tiny_config(split_dir, epochs=1, epoch_size=4, distill_from=str(teacher_path), distill_weight=0.5,
+                         pairs={"edge_init": False, "search_window_gt_interval": True, "max_gap_us": 10 * ROW_US,
+                                "min_events": 5})
+    sampler = PairSampler(config)
+    pair = sampler.pair(0, 0)
+    assert pair.template_image.shape == (3, 95, 95) and pair.search_image.shape == (3, 127, 127)
+
+    from siamevent.training.pairs import collate_pairs
+    from siamevent.training.trainer import PairForward
+
+    forward = PairForward(SiamEventNet(config.model), teacher).train()
+    responses, distill = forward(collate_pairs([sampler.pair(0, i) for i in range(2)]))
+    assert responses.shape[0] == 2 and distill.item() > 0
+    assert not teacher.training and all(p.grad is None for p in teacher.parameters())
+    # in eval mode the teacher's BatchNorm statistics are not moved by the student's batches
+    assert all(torch.equal(before[k], v) for k, v in teacher.state_dict().items())
+
+    train(config, tmp_path / "run", progress=False)
+    log = [json.loads(line) for line in (tmp_path / "run" / "train_log.jsonl").read_text().splitlines()]
+    assert len(log) == 2 and all(np.isfinite(r["distill"]) and r["distill"] > 0 for r in log)
+
+    event_teacher = config.replace(train=config.train.replace(distill_from=str(tmp_path / "run" / "model.pt")))
+    with pytest.raises(ConfigError, match="a frames network is needed"):
+        train(event_teacher, tmp_path / "bad", progress=False)

@@ -142,6 +142,12 @@ class TrainConfig(StrictConfig):
     #: SiamFC frames network for an event network): every tensor of matching shape is copied,
     #: and conv1 of another input width gets the checkpoint's filters averaged over its input channels
     init_backbone: str | None = None
+    #: distillation (network grafting, Hu, Delbruck & Liu 2020): a frames network (e.g. the SiamFC
+    #: baseline trained on the same videos) sees the frames' crops of each pair's two regions, and
+    #: the event network's conv5 features are pulled toward its features, with weight
+    #: ``distill_weight`` beside the logistic loss; the frames network itself is not trained
+    distill_from: str | None = None
+    distill_weight: float = 1.0
     #: start from the weights of this checkpoint (fine-tuning); its model config must match
     init_weights: str | None = None
     scene: SceneSettings = dataclasses.field(default_factory=SceneSettings)
@@ -161,6 +167,8 @@ class TrainConfig(StrictConfig):
             )
         if self.source == "dataset" and not self.data_dir:
             raise ConfigError("TrainConfig.source='dataset' needs data_dir (CLI: --data DIR)")
+        if self.distill_weight < 0:
+            raise ConfigError(f"TrainConfig.distill_weight={self.distill_weight} must be >= 0")
         if self.init_weights and self.init_backbone:
             raise ConfigError("TrainConfig: give init_weights or init_backbone, not both")
 

@@ -46,3 +46,15 @@ def balanced_logistic_loss(responses: torch.Tensor, radius: float = 3.0) -> torc
     labels = response_labels(responses.shape[-1], radius).to(responses.device, responses.dtype)
     labels = labels.expand_as(responses)
     return F.binary_cross_entropy_with_logits(responses, labels, balanced_weights(labels), reduction="sum")
+
+
+def feature_distillation_loss(student: torch.Tensor, teacher: torch.Tensor) -> torch.Tensor:
+    """Mean squared difference of two feature maps, relative to the teacher's mean square.
+
+    Relative, so that the term's size does not depend on the feature width: a student
+    that outputs zeros scores 1, one that matches the teacher scores 0.
+    """
+    if student.shape != teacher.shape:
+        raise ValueError(f"student features {tuple(student.shape)} and teacher features "
+                         f"{tuple(teacher.shape)} differ in shape")
+    return (student - teacher).pow(2).mean() / teacher.pow(2).mean().clamp_min(1e-12)

@@ -45,6 +45,9 @@ class TrainingPair:
     template_window: tuple[int, int]
     search_window: tuple[int, int]
     sequence: str
+    #: (distillation) the frames' crops of the same two regions, ``(3, S, S)`` float32
+    template_image: np.ndarray | None = None
+    search_image: np.ndarray | None = None
 
 
 @dataclass
@@ -82,6 +85,12 @@ class _FrameFiles:
         return self._decoded[row]
 
 
+def uses_frames(config: ExperimentConfig) -> bool:
+    """Whether pairs read frames: for edge initialisation, a frames network, or distillation."""
+    return (config.train.pairs.edge_init or config.model.representation == "frames"
+            or config.train.distill_from is not None)
+
+
 def derive_seed(*words: int) -> int:
     """A 63-bit seed from integers, stable across processes and platforms."""
     return int(np.random.SeedSequence([int(w) for w in words]).generate_state(2, np.uint64)[0] >> np.uint64(1))
@@ -94,7 +103,7 @@ class GeneratorSource:
         from siamevent.data.generator import SceneConfig
 
         settings = config.train.scene
-        needs_frames = config.train.pairs.edge_init or config.model.representation == "frames"
+        needs_frames = uses_frames(config)
         # Every SceneSettings field that SceneConfig also has is passed on by name.
         scene_fields = {f.name for f in dataclasses.fields(SceneConfig)}
         shared = {f.name: getattr(settings, f.name) for f in dataclasses.fields(settings)
@@ -128,8 +137,9 @@ class DatasetSource:
         from siamevent.data.sequence import Dataset
 
         self.dataset = Dataset(data_dir, split=split)
-        self.needs_frames = config.train.pairs.edge_init or config.model.representation == "frames"
-        self.strict_frames = config.model.representation == "frames"
+        self.needs_frames = uses_frames(config)
+        self.model_takes_frames = config.model.representation == "frames"
+        self.strict_frames = self.model_takes_frames or config.train.distill_from is not None
         self._tracks: dict[int, Track] = {}
 
     def track_for(self, epoch: int, index: int, rng: np.random.Generator) -> Track:
@@ -139,7 +149,7 @@ class DatasetSource:
             frames = None
             if self.needs_frames and (sequence.has_frames or self.strict_frames):
                 frames = _FrameFiles(sequence.frame_paths())
-            events = None if self.strict_frames else sequence.events()
+            events = None if self.model_takes_frames else sequence.events()
             self._tracks[key] = Track(sequence.path.name, events, sequence.groundtruth,
                                       sequence.timestamps_us, frames)
         return self._tracks[key]
@@ -160,6 +170,7 @@ class PairSampler:
         self.model = config.model
         self.source = source if source is not None else make_source(config)
         self._edge_cache: OrderedDict[tuple[str, int], EventStream] = OrderedDict()
+        self.distill = config.train.distill_from is not None and config.model.representation != "frames"
 
     def pair(self, epoch: int, index: int) -> TrainingPair:
         rng = np.random.default_rng(derive_seed(self.config.train.seed, 0, epoch, index))
@@ -246,6 +257,10 @@ class PairSampler:
                 template = crop_region_events(track.events, *z_region, exemplar, t0=z_window[0], t1=t2)
             search = crop_region_events(track.events, *x_region, instance, t0=search_from, t1=t4)
             search, x_window = self._cap_density(search, x_window)
+            if self.distill:
+                return TrainingPair(template, search, z_window, x_window, track.name,
+                                    template_image=_image_crop(track.frame(template_row), z_region, exemplar),
+                                    search_image=_image_crop(track.frame(search_row), x_region, instance))
         return TrainingPair(template, search, z_window, x_window, track.name)
 
     def _edge_events(self, track: Track, row: int, frame: np.ndarray, t_us: int) -> EventStream:
@@ -333,6 +348,9 @@ def collate_pairs(pairs: list[TrainingPair]) -> dict:
     else:
         batch["template"] = [p.template for p in pairs]
         batch["search"] = [p.search for p in pairs]
+    if pairs[0].template_image is not None:
+        batch["template_image"] = torch.from_numpy(np.stack([p.template_image for p in pairs]))
+        batch["search_image"] = torch.from_numpy(np.stack([p.search_image for p in pairs]))
     return batch
 
 

@@ -38,7 +38,7 @@ from siamevent.training.distributed import (
     mean_across_processes,
     shutdown,
 )
-from siamevent.training.losses import balanced_logistic_loss
+from siamevent.training.losses import balanced_logistic_loss, feature_distillation_loss
 from siamevent.training.pairs import PairDataset, collate_pairs, derive_seed
 
 LOG_FILE = "train_log.jsonl"
@@ -51,13 +51,26 @@ RESUMABLE_CHANGES = ("epochs", "checkpoint_every_steps", "num_workers", "num_thr
 
 
 class PairForward(nn.Module):
-    """Embedding + Siamese forward in one module, so DDP sees every parameter used."""
+    """Embedding + Siamese forward in one module, so DDP sees every parameter used.
 
-    def __init__(self, net):
+    With a ``teacher`` (a frozen frames network, for distillation) it returns the
+    responses and the feature distillation loss of the pair's frame crops.
+    """
+
+    def __init__(self, net, teacher=None):
         super().__init__()
         self.net = net
+        self.teacher = teacher
+        if teacher is not None:
+            teacher.requires_grad_(False)
 
-    def forward(self, batch: dict) -> torch.Tensor:
+    def train(self, mode: bool = True):
+        super().train(mode)
+        if self.teacher is not None:
+            self.teacher.eval()  # its BatchNorm statistics stay those it was trained with
+        return self
+
+    def forward(self, batch: dict):
         net = self.net
         config = net.config
         if net.uses_events:
@@ -66,7 +79,39 @@ class PairForward(nn.Module):
         else:
             device = next(net.parameters()).device
             z, x = batch["template"].to(device), batch["search"].to(device)
-        return net(z, x)
+        if self.teacher is None:
+            return net(z, x)
+        zf, xf = net.features(z), net.features(x)
+        device = zf.device
+        with torch.no_grad():
+            teacher_z = self.teacher.features(batch["template_image"].to(device))
+            teacher_x = self.teacher.features(batch["search_image"].to(device))
+        distill = 0.5 * (feature_distillation_loss(zf, teacher_z) + feature_distillation_loss(xf, teacher_x))
+        return net.correlate(zf, xf), distill
+
+
+def load_teacher(config: ExperimentConfig, device) -> nn.Module | None:
+    """The frozen frames network ``train.distill_from`` names, checked against the run's crops."""
+    path = config.train.distill_from
+    if path is None:
+        return None
+    from siamevent.training.checkpoint import load_model
+
+    teacher, teacher_config = load_model(path, map_location=device)
+    model = teacher_config.model
+    if model.representation != "frames":
+        raise ConfigError(f"train.distill_from={path}: a frames network is needed, this one takes "
+                          f"{model.representation!r}")
+    if config.model.representation == "frames":
+        raise ConfigError("train.distill_from: the student must be an event network, not representation='frames'")
+    if (model.exemplar_size, model.instance_size, model.width_mult) != (
+            config.model.exemplar_size, config.model.instance_size, config.model.width_mult):
+        raise ConfigError(
+            f"train.distill_from={path}: its crops / width ({model.exemplar_size}/{model.instance_size}, "
+            f"{model.width_mult}) differ from the run's ({config.model.exemplar_size}/"
+            f"{config.model.instance_size}, {config.model.width_mult}); the features must align"
+        )
+    return teacher.to(device).eval()
 
 
 class EpochBatches(torch.utils.data.Sampler):
@@ -226,7 +271,7 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
             config.save(out_dir / "config.json")
         barrier(context)
 
-        model: nn.Module = PairForward(net)
+        model: nn.Module = PairForward(net, load_teacher(config, context.device))
         if context.enabled:
             model = nn.parallel.DistributedDataParallel(
                 model, device_ids=[context.device.index] if context.device.type == "cuda" else None
@@ -281,24 +326,34 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
                     collate_fn=collate_pairs, num_workers=train_cfg.num_workers,
                 )
                 for step_in_epoch, batch in enumerate(loader, start=first):
-                    responses = model(batch)
-                    loss = balanced_logistic_loss(responses, train_cfg.label_radius)
+                    output = model(batch)
+                    distill = None
+                    if isinstance(output, tuple):
+                        output, distill = output
+                    logistic = balanced_logistic_loss(output, train_cfg.label_radius)
+                    loss = logistic if distill is None else logistic + train_cfg.distill_weight * distill
+                    # The log's "loss" is the logistic loss alone, comparable across runs with and
+                    # without distillation (whose term is logged as "distill").
+                    loss_value = mean_across_processes(float(logistic.detach()), context)
+                    total_value = mean_across_processes(float(loss.detach()), context)
+                    if not (math.isfinite(loss_value) and math.isfinite(total_value)):
+                        # Checked before the update, so the weights in memory and on disk stay good.
+                        raise TrainingDivergedError(
+                            f"{out_dir}: the loss became {total_value} at step {global_step + 1}; training stopped. "
+                            f"{RESUME_FILE} keeps the last good checkpoint and no {FINAL_FILE} was written; "
+                            "lower train.lr_initial (--set train.lr_initial=...) and start a new --out"
+                        )
                     optimizer.zero_grad(set_to_none=True)
                     loss.backward()
                     optimizer.step()
                     global_step += 1
                     steps_this_run += 1
-                    loss_value = mean_across_processes(float(loss.detach()), context)
-                    if not math.isfinite(loss_value):
-                        raise TrainingDivergedError(
-                            f"{out_dir}: the loss became {loss_value} at step {global_step}; training stopped. "
-                            f"{RESUME_FILE} keeps the last good checkpoint and no {FINAL_FILE} was written; "
-                            "lower train.lr_initial (--set train.lr_initial=...) and start a new --out"
-                        )
                     record = {
                         "epoch": epoch, "step": global_step, "loss": loss_value, "lr": lr,
                         "time": round(elapsed_before + time.perf_counter() - run_start, 3),
                     }
+                    if distill is not None:
+                        record["distill"] = mean_across_processes(float(distill.detach()), context)
                     last_step = epoch == train_cfg.epochs - 1 and step_in_epoch + 1 == steps
                     if global_step % train_cfg.val_every_steps == 0 or last_step:
                         validate(record)
