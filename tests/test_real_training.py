@@ -226,3 +226,25 @@ def test_distillation_pulls_event_features_toward_a_frozen_frames_network(split_
     event_teacher = config.replace(train=config.train.replace(distill_from=str(tmp_path / "run" / "model.pt")))
     with pytest.raises(ConfigError, match="a frames network is needed"):
         train(event_teacher, tmp_path / "bad", progress=False)
+
+
+def test_validation_with_edge_init_then_forked_loader_workers_in_the_next_epoch(split_dir, tmp_path):
+    """Validation runs the simulator (numba parallel loops) in the training process; the next
+    epoch forks its data-loader worker, whose edge initialisation runs the simulator again.
+    Under numba's OpenMP layer that worker terminated and killed the run."""
+    import os
+    import subprocess
+    import sys
+
+    config = tiny_config(split_dir, epochs=2, epoch_size=4, num_workers=1, num_threads=2, data_split="train",
+                         val_dir=str(split_dir), val_split="val", val_every_steps=2,
+                         pairs={"edge_init": True, "min_events": 1, "max_gap_us": 60_000})
+    config.save(tmp_path / "tiny.json")
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_THREADING_LAYER"}
+    result = subprocess.run(
+        [sys.executable, "-m", "siamevent.cli", "train", "--config", str(tmp_path / "tiny.json"),
+         "--out", str(tmp_path / "run"), "--no-progress"],
+        capture_output=True, text=True, timeout=300, env=env,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "trained 4 steps" in result.stdout

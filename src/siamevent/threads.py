@@ -43,3 +43,25 @@ def one_thread() -> Iterator[None]:
         yield
     finally:
         set_thread_counts(saved)
+
+
+def prefer_workqueue_threads() -> None:
+    """Use numba's ``workqueue`` threading layer unless one is chosen (``NUMBA_THREADING_LAYER``) or running.
+
+    With numba's default ``omp`` layer, its OpenMP team and torch's share libgomp,
+    and for the first seconds after numba starts its threads each network update
+    ran with a second native thread spinning beside it, several times slower
+    (docs/performance.md, "Live tracking", has the benchmark runs before and after).
+    The embedding runs on plain threads either way (``siamevent.representations.fast``),
+    so the boxes do not change. Has no effect once numba's threads are running.
+
+    Training needs it too: numba's ``omp`` layer terminates any process that forks after
+    using it, and the data-loader workers of each epoch are forked after validation ran
+    the tracker in the training process.
+    """
+    import os
+
+    import numba
+
+    if not os.environ.get("NUMBA_THREADING_LAYER"):
+        numba.config.THREADING_LAYER = "workqueue"

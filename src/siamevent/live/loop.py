@@ -26,7 +26,6 @@ counts), or when the end of the stream was seen.
 from __future__ import annotations
 
 import json
-import os
 import queue
 import signal
 import threading
@@ -39,6 +38,7 @@ import numpy as np
 from siamevent.errors import TrackingError
 from siamevent.events.container import EventStream, empty_events
 from siamevent.live.sources import EventSource
+from siamevent.threads import prefer_workqueue_threads
 
 #: how long the reader thread sleeps when the source has nothing new
 POLL_S = 0.001
@@ -351,22 +351,6 @@ def run_live(source: EventSource, tracker, init_box, every_ms: float, out, *,
                 break
     run.paused = int(getattr(tracker, "num_skipped", 0))
     return run.summary()
-
-
-def prefer_workqueue_threads() -> None:
-    """Use numba's ``workqueue`` threading layer unless one is chosen (``NUMBA_THREADING_LAYER``) or running.
-
-    With numba's default ``omp`` layer, its OpenMP team and torch's share libgomp,
-    and for the first seconds after numba starts its threads each network update
-    ran with a second native thread spinning beside it, several times slower
-    (docs/performance.md, "Live tracking", has the benchmark runs before and after).
-    The embedding runs on plain threads either way (``siamevent.representations.fast``),
-    so the boxes do not change. Has no effect once numba's threads are running.
-    """
-    import numba
-
-    if not os.environ.get("NUMBA_THREADING_LAYER"):
-        numba.config.THREADING_LAYER = "workqueue"
 
 
 def warm_up(tracker, updates: int = 3) -> None:

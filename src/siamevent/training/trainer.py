@@ -224,8 +224,11 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
 
     from siamevent.models import SiamEventNet
 
+    from siamevent.threads import prefer_workqueue_threads
+
     out_dir = Path(out_dir)
     train_cfg = config.train
+    prefer_workqueue_threads()
     if train_cfg.num_threads:
         torch.set_num_threads(train_cfg.num_threads)
     context = init_distributed(train_cfg.device)
