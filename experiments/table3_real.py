@@ -43,7 +43,9 @@ VARIANTS = {
     "count2-mean": (["model.representation=count2", "model.input_norm=mean"], "siamfc"),
     "count2-log": (["model.representation=count2", "model.input_norm=log"], "siamfc"),
     "count2-scratch": (["model.representation=count2"], "scratch"),
-    "count2-nocap": (["model.representation=count2", "train.pairs.max_search_density=0"], "siamfc"),
+    "count2-nocap": (["model.representation=count2", "train.pairs.max_search_density=0", "NOCAP"], "siamfc"),
+    "count2-mean-nocap": (["model.representation=count2", "model.input_norm=mean",
+                           "train.pairs.max_search_density=0", "NOCAP"], "siamfc"),
     "est-shipped": (["model.representation=est"], str(SHIPPED_FAST)),
     # distilled from the frames network it starts from (train.distill_from is set to --init-backbone)
     "count2-distill": (["model.representation=count2", "DISTILL"], "siamfc"),
@@ -66,6 +68,9 @@ def train_command(variant: str, args: argparse.Namespace, out: Path) -> list[str
     elif start != "scratch":
         command += ["--init-weights", start]
     for setting in (*REAL_PAIR_SETTINGS, *settings):  # a variant's own settings come last and win
+        if setting == "NOCAP":  # trained without the density cap, so validated without it too
+            command += ["--val-tracker-set", "max_search_density=0"]
+            continue
         if setting == "DISTILL":
             setting = f"train.distill_from={args.init_backbone}"
         command += ["--set", setting]

@@ -160,12 +160,16 @@ def test_train_cli_split_and_validation_flags(split_dir, tmp_path, capsys):
     out = tmp_path / "run"
     code = main(["train", "--config", str(tmp_path / "tiny.json"), "--out", str(out), "--data", str(split_dir),
                  "--split", "train", "--val", str(split_dir), "--val-split", "val", "--val-every", "1",
-                 "--no-progress"])
+                 "--val-tracker-set", "max_search_density=0", "--no-progress"])
     assert code == 0
     printed = capsys.readouterr().out
     assert "best validation success" in printed and (out / "best.pt").is_file()
     saved = json.loads((out / "config.json").read_text())["train"]
     assert (saved["data_split"], saved["val_split"], saved["val_every_steps"]) == ("train", "val", 1)
+    assert saved["val_tracker_set"] == ["max_search_density=0"]
+    assert main(["train", "--config", str(tmp_path / "tiny.json"), "--out", str(tmp_path / "y"), "--val",
+                 str(split_dir), "--val-tracker-set", "max_search_densty=0"]) == 1
+    assert "max_search_densty" in capsys.readouterr().err
     assert main(["train", "--config", "fast", "--out", str(tmp_path / "x"), "--split", "train"]) == 1
     assert "--split NAME needs --data DIR" in capsys.readouterr().err
 
@@ -248,3 +252,13 @@ def test_validation_with_edge_init_then_forked_loader_workers_in_the_next_epoch(
     )
     assert result.returncode == 0, result.stderr[-2000:]
     assert "trained 4 steps" in result.stdout
+
+
+def test_validator_applies_its_tracker_overrides(split_dir):
+    from siamevent.training.validation import Validator
+
+    net = SiamEventNet(tiny_config(split_dir).model)
+    capped = Validator(str(split_dir), "val", "fast")._tracker(net)
+    uncapped = Validator(str(split_dir), "val", "fast", ("max_search_density=0", "num_scales=3"))._tracker(net)
+    assert capped.config.max_search_density == 0.15 and capped.config.num_scales == 1
+    assert uncapped.config.max_search_density == 0.0 and uncapped.config.num_scales == 3

@@ -23,6 +23,9 @@ def register(subparsers) -> None:
                              "ships; its success score is logged and picks OUT/best.pt")
     parser.add_argument("--val-split", metavar="NAME", help="only split NAME of DIR/splits.json (e.g. val)")
     parser.add_argument("--val-every", type=int, metavar="N", help="validate every N steps (default 200)")
+    parser.add_argument("--val-tracker-set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a field of the validation tracker's config, as track's --tracker-set "
+                             "(repeatable)")
     parser.add_argument("--init-backbone", metavar="CHECKPOINT",
                         help="start from this checkpoint's backbone and head even if its input differs "
                              "(e.g. the SiamFC frames weights for an event network)")
@@ -78,6 +81,11 @@ def build_config(args: argparse.Namespace):
         changes["val_split"] = args.val_split
     if args.val_every is not None:
         changes["val_every_steps"] = args.val_every
+    if args.val_tracker_set:
+        from siamevent.tracking.config import parse_tracker_overrides
+
+        parse_tracker_overrides(args.val_tracker_set)  # a typo fails now, not at the first validation
+        changes["val_tracker_set"] = tuple(args.val_tracker_set)
     if changes:
         config = config.replace(train=config.train.replace(**changes))
     return config

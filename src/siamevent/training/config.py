@@ -138,6 +138,9 @@ class TrainConfig(StrictConfig):
     val_split: str | None = None
     val_every_steps: int = 200
     val_tracker: Literal["fast", "paper"] | None = None
+    #: TrackerConfig overrides of the validation tracker, "KEY=VALUE" as ``--tracker-set`` takes
+    #: them (e.g. "max_search_density=0" for a network trained without the density cap)
+    val_tracker_set: tuple[str, ...] = ()
     #: start the backbone and head from this checkpoint even if its input differs (e.g. the
     #: SiamFC frames network for an event network): every tensor of matching shape is copied,
     #: and conv1 of another input width gets the checkpoint's filters averaged over its input channels

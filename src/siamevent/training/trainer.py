@@ -47,7 +47,7 @@ FINAL_FILE = "model.pt"
 BEST_FILE = "best.pt"
 #: train-config fields a resumed run may change without breaking exactness
 RESUMABLE_CHANGES = ("epochs", "checkpoint_every_steps", "num_workers", "num_threads", "device",
-                     "val_dir", "val_split", "val_every_steps")
+                     "val_dir", "val_split", "val_every_steps", "val_tracker", "val_tracker_set")
 
 
 class PairForward(nn.Module):
@@ -294,7 +294,8 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
         if train_cfg.val_dir and context.is_main:
             from siamevent.training.validation import Validator
 
-            validator = Validator(train_cfg.val_dir, train_cfg.val_split, train_cfg.val_tracker)
+            validator = Validator(train_cfg.val_dir, train_cfg.val_split, train_cfg.val_tracker,
+                                  train_cfg.val_tracker_set)
 
         def checkpoint(epoch: int, next_step: int) -> None:
             if context.is_main:

@@ -24,11 +24,14 @@ class ValidationResult:
 class Validator:
     """Tracks ``Dataset(val_dir, split)`` with a copy of the network under training."""
 
-    def __init__(self, val_dir: str, split: str | None, tracker_preset: str | None):
+    def __init__(self, val_dir: str, split: str | None, tracker_preset: str | None,
+                 tracker_set: tuple[str, ...] = ()):
         from siamevent.data.sequence import Dataset
+        from siamevent.tracking.config import parse_tracker_overrides
 
         self.dataset = Dataset(val_dir, split=split)
         self.tracker_preset = tracker_preset
+        self.overrides = parse_tracker_overrides(list(tracker_set))
 
     def _tracker(self, net: nn.Module):
         snapshot = copy.deepcopy(getattr(net, "module", net)).cpu().eval()
@@ -36,10 +39,12 @@ class Validator:
             from siamevent.tracking.config import tracker_preset
             from siamevent.tracking.siamevent_tracker import SiamEventTracker
 
-            return SiamEventTracker(snapshot, snapshot.config, tracker_preset(self.tracker_preset or "fast"))
+            config = tracker_preset(self.tracker_preset or "fast", **self.overrides)
+            return SiamEventTracker(snapshot, snapshot.config, config)
         from siamevent.baselines.siamfc_frames import SiamFCFrameTracker
 
-        return SiamFCFrameTracker(input_kind="frames", net=snapshot, config=self.tracker_preset or "paper")
+        return SiamFCFrameTracker(input_kind="frames", net=snapshot, config=self.tracker_preset or "paper",
+                                  **self.overrides)
 
     def __call__(self, net: nn.Module) -> ValidationResult:
         from siamevent.evaluation.metrics import mean_curves, sequence_curves
