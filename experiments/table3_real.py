@@ -43,6 +43,8 @@ VARIANTS = {
     "count2-mean": (["model.representation=count2", "model.input_norm=mean"], "siamfc"),
     "count2-log": (["model.representation=count2", "model.input_norm=log"], "siamfc"),
     "count2-scratch": (["model.representation=count2"], "scratch"),
+    "count2-mean-mix50": (["model.representation=count2", "model.input_norm=mean",
+                           "train.procedural_fraction=0.5"], "siamfc"),
     # twice the width (conv5: 128 channels), so no start from the quarter-width frames network;
     # the response scale halves with the doubled feature count, as the fast preset's comment explains
     "count2-mean-w05-scratch": (["model.representation=count2", "model.input_norm=mean", "model.width_mult=0.5",

@@ -262,3 +262,16 @@ def test_validator_applies_its_tracker_overrides(split_dir):
     uncapped = Validator(str(split_dir), "val", "fast", ("max_search_density=0", "num_scales=3"))._tracker(net)
     assert capped.config.max_search_density == 0.15 and capped.config.num_scales == 1
     assert uncapped.config.max_search_density == 0.0 and uncapped.config.num_scales == 3
+
+
+def test_procedural_fraction_mixes_generated_scenes_into_dataset_pairs(split_dir):
+    config = tiny_config(split_dir, data_split="train", procedural_fraction=0.5,
+                         scene={"width": 96, "height": 72, "duration_us": 200_000, "render_fps": 250.0})
+    sampler = PairSampler(config)
+    names = [sampler.pair(0, i).sequence for i in range(12)]
+    assert any(n.startswith("scene-") for n in names) and any(n in ("seq0", "seq1") for n in names)
+    assert names == [PairSampler(config).pair(0, i).sequence for i in range(12)]  # deterministic
+    with pytest.raises(ConfigError, match="procedural_fraction"):
+        tiny_config(split_dir, procedural_fraction=1.5)
+    with pytest.raises(ConfigError, match="needs source='dataset'"):
+        tiny_config(split_dir, procedural_fraction=0.5, source="generator")

@@ -128,6 +128,9 @@ class TrainConfig(StrictConfig):
     #: "generator" renders procedural scenes on the fly; "dataset" reads sequence dirs (--data)
     source: Literal["generator", "dataset"] = "generator"
     data_dir: str | None = None
+    #: with source="dataset": the share of pairs drawn from procedural scenes (``scene``)
+    #: instead, e.g. to keep what the generator teaches while training on real video
+    procedural_fraction: float = 0.0
     #: train only on this split of ``data_dir/splits.json`` (e.g. "train"); None = every sequence
     data_split: str | None = None
     #: validation: sequences tracked every ``val_every_steps`` steps with the tracker preset
@@ -170,6 +173,11 @@ class TrainConfig(StrictConfig):
             )
         if self.source == "dataset" and not self.data_dir:
             raise ConfigError("TrainConfig.source='dataset' needs data_dir (CLI: --data DIR)")
+        if not 0.0 <= self.procedural_fraction <= 1.0:
+            raise ConfigError(f"TrainConfig.procedural_fraction={self.procedural_fraction} must lie in [0, 1]")
+        if self.procedural_fraction and self.source != "dataset":
+            raise ConfigError("TrainConfig.procedural_fraction mixes procedural pairs into a dataset; "
+                              "it needs source='dataset' (CLI: --data DIR)")
         if self.distill_weight < 0:
             raise ConfigError(f"TrainConfig.distill_weight={self.distill_weight} must be >= 0")
         if self.init_weights and self.init_backbone:

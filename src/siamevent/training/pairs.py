@@ -155,8 +155,26 @@ class DatasetSource:
         return self._tracks[key]
 
 
+class MixedSource:
+    """Each pair from procedural scenes with probability ``procedural_fraction``, else from the dataset.
+
+    The draw uses the pair's own generator, so the mix is as deterministic as either source.
+    """
+
+    def __init__(self, config: ExperimentConfig):
+        self.real = DatasetSource(config, config.train.data_dir, config.train.data_split)
+        self.generator = GeneratorSource(config)
+        self.procedural_fraction = config.train.procedural_fraction
+
+    def track_for(self, epoch: int, index: int, rng: np.random.Generator) -> Track:
+        source = self.generator if rng.random() < self.procedural_fraction else self.real
+        return source.track_for(epoch, index, rng)
+
+
 def make_source(config: ExperimentConfig):
     if config.train.source == "dataset":
+        if config.train.procedural_fraction > 0:
+            return MixedSource(config)
         return DatasetSource(config, config.train.data_dir, config.train.data_split)
     return GeneratorSource(config)
 
