@@ -42,14 +42,16 @@ def main() -> int:
     figure, (loss_axis, val_axis) = plt.subplots(1, 2, figsize=(11, 4))
     for item in args.runs:
         label, _, run = item.partition("=")
+        run, _, offset = run.partition("@")
+        shift = int(offset) if offset else 0
         records = read_log(Path(run))
-        steps = np.array([r["step"] for r in records])
+        steps = np.array([r["step"] for r in records]) + shift
         losses = np.array([r["loss"] for r in records])
         smooth = running_mean(losses, args.window)
         line, = loss_axis.plot(steps[len(steps) - len(smooth):], smooth, label=label)
         validated = [r for r in records if "val_success" in r]
         if validated:
-            val_axis.plot([r["step"] for r in validated], [r["val_success"] for r in validated], "o-",
+            val_axis.plot([r["step"] + shift for r in validated], [r["val_success"] for r in validated], "o-",
                           color=line.get_color(), label=label)
     loss_axis.set(xlabel="step", ylabel=f"training loss (mean of {args.window} steps)", title="loss")
     val_axis.set(xlabel="step", ylabel="val success score", title="validation (val split, tracked)")
