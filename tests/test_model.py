@@ -40,7 +40,7 @@ def test_paper_crops_give_17x17_response_with_stride_8():
 
 def test_fast_preset_sizes():
     config = preset("fast").model
-    net = SiamEventNet(config.replace(representation="frames")).eval()
+    net = SiamEventNet(config.replace(representation="frames", input_norm="none")).eval()
     with torch.no_grad():
         out = net(torch.randn(1, 3, config.exemplar_size, config.exemplar_size),
                   torch.randn(3, 3, config.instance_size, config.instance_size))

@@ -9,10 +9,11 @@ Presets (see ``docs/training.md`` for how they depart from the paper):
 * ``paper``: AlexNet-BN on 18-channel EST crops of 127 / 255 px, 50 epochs,
   SGD (momentum 0.9, weight decay 5e-4), learning rate decayed exponentially
   from 1e-2 to 1e-5 (siamfc-pytorch; the paper only says "dynamic").
-* ``fast``: the same pipeline with quarter-width channels (conv5: 64) and
-  111 / 223 px crops (15x15 response): one 223 search crop costs 0.70 GMAC
-  against the paper's 5.36, which leaves room for >= 30 fps tracking on two
-  CPU cores (timings in ``docs/training.md``), and trains ~6x faster.
+* ``fast``: the same pipeline with quarter-width channels (conv5: 64),
+  111 / 223 px crops (15x15 response) and two-channel count images scaled by
+  their mean (``input_norm="mean"``) in place of EST: chosen on the real-video
+  ``val`` split (docs/results.md), cheap enough for >= 30 fps tracking on two
+  CPU cores (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -233,7 +234,11 @@ def _fast() -> ExperimentConfig:
         # net with 111 px templates correlates 64 x 4 x 4, ~9x fewer terms, so the scale
         # grows by that factor to start from the same logit range (0.001 left it training
         # from near-zero responses: docs/training.md).
-        model=ModelConfig(exemplar_size=111, instance_size=223, width_mult=0.25, head_scale=0.01),
+        # count2 with the "mean" input normalisation: the best embedding and normalisation on the
+        # real-video val split at an equal budget (docs/results.md, "Table III on real video"), and
+        # 3.5x cheaper to train than EST on real windows (docs/training.md, "Throughput").
+        model=ModelConfig(representation="count2", input_norm="mean", exemplar_size=111, instance_size=223,
+                          width_mult=0.25, head_scale=0.01),
         train=TrainConfig(epochs=20, epoch_size=1000, batch_size=8, lr_initial=1e-2, lr_final=1e-4),
     )
 
