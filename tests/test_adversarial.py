@@ -302,7 +302,10 @@ def test_kill_during_simulate_overwrite_keeps_a_whole_sequence(longer_video, tmp
 def test_kill_during_evaluate_then_resume(tmp_path):
     from test_evaluate_cli import make_dataset
 
-    dataset = make_dataset(tmp_path / "data", names=("a", "b", "c", "d"))
+    # Enough sequences that the run outlasts the moment two results exist by far, even when the
+    # polling test process gets a core only now and then on a loaded machine.
+    names = tuple("abcdefghijkl")
+    dataset = make_dataset(tmp_path / "data", names=names)
     out = tmp_path / "out"
     command = _cli("evaluate", "--dataset", str(dataset), "--trackers", "kcf,csrt", "--out", str(out),
                    "--workers", "1")
@@ -317,5 +320,5 @@ def test_kill_during_evaluate_then_resume(tmp_path):
     finished = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert finished.returncode == 0, finished.stderr
     results = json.loads((out / "results.json").read_text())
-    assert set(results["trackers"]) == {"kcf", "csrt"} and results["sequences"] == ["a", "b", "c", "d"]
+    assert set(results["trackers"]) == {"kcf", "csrt"} and results["sequences"] == list(names)
     assert not list(out.glob(".*.tmp*"))
