@@ -13,7 +13,7 @@ from siamevent.data.sequence import Sequence, read_boxes, write_timestamps_us
 from siamevent.events.io import write_events
 from siamevent.models import SiamEventNet
 from siamevent.tracking import pretrained
-from siamevent.tracking import runner
+from siamevent import pipelines as runner
 from siamevent.training.checkpoint import save_checkpoint
 from siamevent.training.config import ExperimentConfig
 from test_tracker import SMALL_MODEL, moving_square

@@ -115,3 +115,13 @@ def density_cut(inside: np.ndarray, area: float, max_density: float) -> int:
     limit = max(int(max_density * area), 1)
     positions = np.flatnonzero(inside)
     return 0 if len(positions) <= limit else int(positions[len(positions) - limit])
+
+
+def check_init_box(box, width: int, height: int) -> None:
+    """An init box must overlap the sensor; the part outside it is clamped by the tracker."""
+    x, y, w, h = check_box(box, "--init box")
+    if width > 0 and height > 0 and (x >= width or y >= height or x + w <= 0 or y + h <= 0):
+        raise TrackingError(
+            f"--init {x:g},{y:g},{w:g},{h:g} lies wholly outside the {width}x{height} sensor; "
+            "give a box that overlaps it (x,y is the top-left corner, 0-based; a part outside is clamped)"
+        )

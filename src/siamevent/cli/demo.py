@@ -23,7 +23,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from siamevent.tracking.runner import run_demo
+    from siamevent.pipelines import run_demo
 
     options = {} if args.seed is None else {"seed": args.seed}
     summary = run_demo(args.out, config=args.config, weights=args.weights, **options)

@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
 
     from siamevent.cli.track_live import is_live_input, reject_live_options, run_live_input
     from siamevent.tracking.config import parse_tracker_overrides
-    from siamevent.tracking.runner import track_input
+    from siamevent.pipelines import track_input
     from siamevent.tracking.siamevent_tracker import SiamEventTracker
 
     overrides = {"backend": args.backend, "num_threads": args.threads,

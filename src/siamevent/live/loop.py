@@ -374,7 +374,7 @@ def track_live(spec: str, out, *, init_box, every_ms: float, tracker, json_lines
                duration_s: float | None = None) -> dict:
     """Open the live input ``spec`` (``dv://HOST:PORT`` or ``camera[:SERIAL]``) and :func:`run_live` on it."""
     from siamevent.live.sources import open_source
-    from siamevent.tracking.runner import check_init_box
+    from siamevent.geometry import check_init_box
 
     if init_box is None:
         raise TrackingError(f"{spec}: a live stream has no ground truth; pass --init x,y,w,h")

@@ -2,7 +2,8 @@
 
 The tracker itself (:mod:`siamevent.tracking.siamevent_tracker`) does no I/O;
 these functions read the input, pick the defaults a sequence directory supplies,
-run the tracker, and write boxes, scores and the overlay video.
+run the tracker, and write boxes, scores and the overlay video. They sit above both
+``siamevent.tracking`` and ``siamevent.evaluation`` (the score), so no layer imports upward.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ def track_input(
     from siamevent.tracking.render import timestamps_every
 
     from siamevent.events.streamed import open_event_source
+    from siamevent.geometry import check_init_box
     from siamevent.io_utils import check_output_file
 
     input_path = Path(input_path)
@@ -112,18 +114,6 @@ def track_input(
         frames_source = sequence.event_source() if sequence is not None else open_event_source(input_path)
         summary["video"] = str(render_video(frames_source, result.timestamps_us, video, boxes=result.boxes, gt=gt))
     return summary
-
-
-def check_init_box(box, width: int, height: int) -> None:
-    """An init box must overlap the sensor; the part outside it is clamped by the tracker."""
-    from siamevent.geometry import check_box
-
-    x, y, w, h = check_box(box, "--init box")
-    if width > 0 and height > 0 and (x >= width or y >= height or x + w <= 0 or y + h <= 0):
-        raise TrackingError(
-            f"--init {x:g},{y:g},{w:g},{h:g} lies wholly outside the {width}x{height} sensor; "
-            "give a box that overlaps it (x,y is the top-left corner, 0-based; a part outside is clamped)"
-        )
 
 
 def run_demo(out_dir: str | os.PathLike = "siamevent-demo", *, config: str = "fast",
