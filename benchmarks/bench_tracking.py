@@ -25,7 +25,7 @@ import argparse
 import numba
 import torch
 
-from siamevent.data.generator import SceneConfig, generate_scene
+from siamevent.scenes.generator import SceneConfig, generate_scene
 from siamevent.errors import CheckpointError
 from siamevent.evaluation.speed import (
     WARMUP_UPDATES,

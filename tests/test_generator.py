@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from siamevent.data.generator import SceneConfig, generate_dataset, generate_scene
+from siamevent.scenes.generator import SceneConfig, generate_dataset, generate_scene
 from siamevent.data.sequence import Dataset, Sequence
 from siamevent.errors import ConfigError
 
@@ -194,7 +194,7 @@ def test_scene_writes_and_reloads_as_sequence(tmp_path):
     np.testing.assert_array_equal(frames[5], scene.frames[5])
     blurred = list(reloaded.frame_images("blur_8"))
     np.testing.assert_array_equal(blurred[5], scene.blurred[8][5])
-    assert reloaded.meta["seed"] == 11 and reloaded.meta["source"] == "siamevent.data.generator"
+    assert reloaded.meta["seed"] == 11 and reloaded.meta["source"] == "siamevent.scenes.generator"
     with pytest.raises(Exception, match="overwrite"):
         scene.to_sequence(tmp_path / "scene")
 
@@ -212,7 +212,7 @@ def test_generate_dataset_is_deterministic(tmp_path):
 
 
 def test_bundled_photos_load_offline():
-    from siamevent.data.scenes.textures import PHOTO_NAMES, load_photo
+    from siamevent.scenes.textures import PHOTO_NAMES, load_photo
 
     for name in PHOTO_NAMES:
         photo = load_photo(name)
@@ -221,7 +221,7 @@ def test_bundled_photos_load_offline():
 
 
 def test_motion_resumes_along_its_heading_after_a_stop():
-    from siamevent.data.scenes.trajectories import stop_envelope, wandering_path
+    from siamevent.scenes.trajectories import stop_envelope, wandering_path
 
     times = np.arange(0, 600_000, 1000)
     stop = (200_000, 350_000)

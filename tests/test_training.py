@@ -238,7 +238,7 @@ def test_scene_settings_reach_the_generator():
     for name, value in settings.items():
         assert getattr(scene, name) == (tuple(value) if isinstance(value, list) else value), name
     # Passed-through fields keep the generator's defaults, except the two made cheaper for training.
-    from siamevent.data.generator import SceneConfig
+    from siamevent.scenes.generator import SceneConfig
 
     defaults, generator = SceneSettings(), SceneConfig()
     for field in dataclasses.fields(SceneSettings):

@@ -123,7 +123,7 @@ def run_demo(out_dir: str | os.PathLike = "siamevent-demo", *, config: str = "fa
     Writes ``<out_dir>/sequence/`` (the scene), ``boxes.txt`` and ``demo.mp4``
     (``demo.gif`` where OpenCV has no MP4 encoder). Returns :func:`track_input`'s summary.
     """
-    from siamevent.data.generator import SceneConfig, generate_scene
+    from siamevent.scenes.generator import SceneConfig, generate_scene
 
     out_dir = Path(out_dir)
     tracker = SiamEventTracker.from_pretrained(config, weights)

@@ -1,1 +1,1 @@
-"""Sequences on disk, the procedural scene generator, and training-pair sampling."""
+"""Sequences on disk (the sequence directory format), video inputs, and simulating videos into sequences."""

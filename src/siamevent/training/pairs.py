@@ -100,7 +100,7 @@ class GeneratorSource:
     """Procedural scenes: scene ``k`` of epoch ``e`` is ``generate_scene(config, derive_seed(seed, e, k))``."""
 
     def __init__(self, config: ExperimentConfig):
-        from siamevent.data.generator import SceneConfig
+        from siamevent.scenes.generator import SceneConfig
 
         settings = config.train.scene
         needs_frames = uses_frames(config)
@@ -116,7 +116,7 @@ class GeneratorSource:
     def track_for(self, epoch: int, index: int, rng: np.random.Generator) -> Track:
         key = derive_seed(self.seed, 1, epoch, index // self.pairs_per_scene)
         if key not in self._cache:
-            from siamevent.data.generator import generate_scene
+            from siamevent.scenes.generator import generate_scene
 
             scene = generate_scene(self.scene_config, key)
             self._cache[key] = Track(f"scene-{key}", scene.events, scene.boxes, scene.timestamps_us, scene.frames)

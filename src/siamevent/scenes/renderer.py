@@ -17,8 +17,8 @@ import cv2
 import numba
 import numpy as np
 
-from siamevent.data.scenes.plan import ScenePlan
-from siamevent.data.scenes.sprites import composite
+from siamevent.scenes.plan import ScenePlan
+from siamevent.scenes.sprites import composite
 from siamevent.events.container import EVENT_DTYPE, EventStream
 from siamevent.simulator import EventSimulator, SimulatorConfig
 

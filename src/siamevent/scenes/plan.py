@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from siamevent.data.scenes.sprites import Sprite, make_sprite
-from siamevent.data.scenes.textures import PROCEDURAL_KINDS, photo_crop, random_texture, value_noise
-from siamevent.data.scenes.trajectories import (
+from siamevent.scenes.sprites import Sprite, make_sprite
+from siamevent.scenes.textures import PROCEDURAL_KINDS, photo_crop, random_texture, value_noise
+from siamevent.scenes.trajectories import (
     motion_clock,
     random_stops,
     scale_path,

@@ -15,7 +15,7 @@ import cv2
 import numba
 import numpy as np
 
-from siamevent.data.scenes.textures import TEXTURE_KINDS, random_texture
+from siamevent.scenes.textures import TEXTURE_KINDS, random_texture
 from siamevent.errors import ConfigError
 
 SHAPES = ("rectangle", "ellipse", "polygon")

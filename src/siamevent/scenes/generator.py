@@ -27,7 +27,7 @@ from siamevent.errors import ConfigError
 from siamevent.events.container import EventStream
 from siamevent.simulator import SimulatorConfig
 
-GENERATOR_SOURCE = "siamevent.data.generator"
+GENERATOR_SOURCE = "siamevent.scenes.generator"
 
 
 @dataclass(frozen=True)
@@ -166,8 +166,8 @@ class GeneratedScene:
 
 def generate_scene(config: SceneConfig, seed: int) -> GeneratedScene:
     """Render one scene; the same ``(config, seed)`` gives identical events, boxes and frames."""
-    from siamevent.data.scenes.plan import plan_scene
-    from siamevent.data.scenes.renderer import render_plan
+    from siamevent.scenes.plan import plan_scene
+    from siamevent.scenes.renderer import render_plan
 
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError(f"generate_scene: seed must be a non-negative integer, got {seed!r}")

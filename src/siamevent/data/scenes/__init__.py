@@ -1,1 +1,0 @@
-"""Building blocks of the procedural scene generator: textures, sprites, trajectories, compositing."""
