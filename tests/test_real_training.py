@@ -275,3 +275,16 @@ def test_procedural_fraction_mixes_generated_scenes_into_dataset_pairs(split_dir
         tiny_config(split_dir, procedural_fraction=1.5)
     with pytest.raises(ConfigError, match="needs source='dataset'"):
         tiny_config(split_dir, procedural_fraction=0.5, source="generator")
+
+
+def test_train_cli_applies_data_before_settings_that_need_it(split_dir):
+    import argparse
+
+    from siamevent.cli.train import build_config, register
+
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    args = parser.parse_args(["train", "--config", "fast", "--out", "x", "--data", str(split_dir),
+                              "--set", "train.procedural_fraction=0.5"])
+    config = build_config(args)
+    assert (config.train.source, config.train.procedural_fraction) == ("dataset", 0.5)

@@ -60,10 +60,11 @@ def build_config(args: argparse.Namespace):
         overrides.append(f"train.epochs={args.epochs}")
     if args.epoch_size is not None:
         overrides.append(f"train.epoch_size={args.epoch_size}")
+    if args.data:
+        # before --set, so that settings which need a dataset (train.procedural_fraction) validate
+        config = config.replace(train=config.train.replace(source="dataset", data_dir=str(args.data)))
     if overrides:
         config = config.with_overrides(overrides)
-    if args.data:
-        config = config.replace(train=config.train.replace(source="dataset", data_dir=str(args.data)))
     changes = {}
     if args.init_weights:
         changes["init_weights"] = str(args.init_weights)
