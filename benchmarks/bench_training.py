@@ -3,7 +3,8 @@
 For each representation it times, in one process and one thread of data work,
 
 * ``data``: drawing a batch of pairs (sequence lookup, edge initialisation of the
-  template, event crops, the density cap) and collating it;
+  template, event crops, the density cap) and collating it, with the edge-initialisation
+  cache cold (new template rows: the first pass over a split) and warm (the steady state);
 * ``network``: embedding the crops, forward, balanced loss, backward and the SGD step;
 
 and prints pairs/s, the data share of a step (target: at most 25 %) and the CPU
@@ -19,12 +20,14 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import time
 from pathlib import Path
 
 import torch
 
 from siamevent.models import SiamEventNet
+from siamevent.threads import prefer_workqueue_threads
 from siamevent.training.config import ExperimentConfig, preset
 from siamevent.training.losses import balanced_logistic_loss
 from siamevent.training.pairs import DatasetSource, PairSampler, collate_pairs
@@ -51,6 +54,8 @@ def real_config(data: Path, split: str, representation: str, batch: int) -> Expe
     return preset("fast").with_overrides([
         "train.source=dataset", f"train.data_dir={data}", f"train.data_split={split}",
         f"model.representation={representation}", f"train.batch_size={batch}", *REAL_PAIRS,
+        # the fast preset's input normalisation is for event crops; a frames network takes none
+        *(["model.input_norm=none"] if representation == "frames" else []),
     ])
 
 
@@ -118,11 +123,12 @@ def main() -> None:
     parser.add_argument("--reload-steps", type=int, default=2,
                         help="timed steps of the reloading source (slow; default 2, 0 skips it)")
     args = parser.parse_args()
+    prefer_workqueue_threads()  # as train() does: its loader workers are forked
     torch.set_num_threads(args.threads)
 
     print(f"fast preset, batch {args.batch}, {args.threads} torch threads, data in the training process; "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")
-    header = (f"{'representation':<16} {'source':<9} {'pairs/s':>8} {'data share':>10} {'data ms':>8} "
+    header = (f"{'representation':<16} {'pairs':<9} {'pairs/s':>8} {'data share':>10} {'data ms':>8} "
               f"{'net ms':>8} {'data cpu ms':>11} {'net cpu ms':>10}")
     print(header)
     print("-" * len(header))
@@ -131,12 +137,17 @@ def main() -> None:
         config = real_config(args.data, args.split, representation, args.batch)
         sampler = PairSampler(config)
         seconds = preload(sampler)
-        # Pairs never seen before, so every template's edge initialisation is simulated afresh.
-        result = measure(config, sampler, args.steps, first_index=10_000)
-        rows[representation] = result
-        print(f"{representation:<16} {'memory':<9} {result['pairs_s']:>8.2f} {result['data_share']:>9.1%} "
-              f"{result['data_ms']:>8.0f} {result['net_ms']:>8.0f} {result['data_cpu_ms']:>11.0f} "
-              f"{result['net_cpu_ms']:>10.0f}   (one-off: read {len(sampler.source.dataset)} sequences in {seconds:.0f} s)")
+        # cold: pairs never seen before, so every template's edge initialisation is simulated;
+        # warm: the same pairs again, their templates cached, as every pair is once the cache
+        # holds each GT row of the split (about 7,000 rows, well inside EDGE_CACHE_SIZE)
+        for source in ("cold", "warm"):
+            result = measure(config, sampler, args.steps, first_index=10_000)
+            rows[(representation, source)] = result
+            print(f"{representation:<16} {source:<9} {result['pairs_s']:>8.2f} {result['data_share']:>9.1%} "
+                  f"{result['data_ms']:>8.0f} {result['net_ms']:>8.0f} {result['data_cpu_ms']:>11.0f} "
+                  f"{result['net_cpu_ms']:>10.0f}")
+        print(f"{'':<16} (one-off: read {len(sampler.source.dataset)} sequences in {seconds:.0f} s; "
+              f"peak RSS so far {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20:.1f} GiB)")
     if args.reload_steps:
         representation = args.representations[0]
         config = real_config(args.data, args.split, representation, args.batch)
@@ -145,11 +156,17 @@ def main() -> None:
         print(f"{representation:<16} {'reload':<9} {reload['pairs_s']:>8.2f} {reload['data_share']:>9.1%} "
               f"{reload['data_ms']:>8.0f} {reload['net_ms']:>8.0f} {reload['data_cpu_ms']:>11.0f} "
               f"{reload['net_cpu_ms']:>10.0f}")
-        print(f"\nin-memory source vs reloading each pair ({representation}): "
-              f"{rows[representation]['pairs_s'] / reload['pairs_s']:.1f}x the pairs/s, data time "
-              f"{reload['data_ms'] / rows[representation]['data_ms']:.0f}x lower per step")
-    worst = max(rows.values(), key=lambda r: r["data_share"])["data_share"]
-    print(f"largest data share: {worst:.1%} (target <= 25%: {'met' if worst <= 0.25 else 'NOT met'})")
+        cold = rows[(representation, "cold")]
+        print(f"\nin-memory source (cold) vs reloading each pair ({representation}): "
+              f"{cold['pairs_s'] / reload['pairs_s']:.1f}x the pairs/s, data time "
+              f"{reload['data_ms'] / cold['data_ms']:.0f}x lower per step")
+    for source in ("cold", "warm"):
+        shares = [r["data_share"] for (_, s), r in rows.items() if s == source]
+        if not shares:
+            continue
+        worst = max(shares)
+        print(f"largest data share, {source}: {worst:.1%} (target <= 25%: "
+              f"{'met' if worst <= 0.25 else 'NOT met'})")
 
 
 if __name__ == "__main__":
