@@ -24,6 +24,7 @@ import resource
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from siamevent.models import SiamEventNet
@@ -50,10 +51,12 @@ class ReloadingSource(DatasetSource):
         return super().track_for(epoch, index, rng)
 
 
-def real_config(data: Path, split: str, representation: str, batch: int) -> ExperimentConfig:
+def real_config(data: Path, split: str, representation: str, batch: int,
+                precompute_edges: bool = False) -> ExperimentConfig:
     return preset("fast").with_overrides([
         "train.source=dataset", f"train.data_dir={data}", f"train.data_split={split}",
         f"model.representation={representation}", f"train.batch_size={batch}", *REAL_PAIRS,
+        f"train.pairs.precompute_edge_init={str(precompute_edges).lower()}",
         # the fast preset's input normalisation is for event crops; a frames network takes none
         *(["model.input_norm=none"] if representation == "frames" else []),
     ])
@@ -120,6 +123,8 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=8)
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     parser.add_argument("--representations", nargs="+", default=["count2", "est", "frames"])
+    parser.add_argument("--no-precompute", dest="precompute", action="store_false",
+                        help="skip the row with train.pairs.precompute_edge_init (new pairs, edges simulated up front)")
     parser.add_argument("--reload-steps", type=int, default=2,
                         help="timed steps of the reloading source (slow; default 2, 0 skips it)")
     args = parser.parse_args()
@@ -148,6 +153,24 @@ def main() -> None:
                   f"{result['net_cpu_ms']:>10.0f}")
         print(f"{'':<16} (one-off: read {len(sampler.source.dataset)} sequences in {seconds:.0f} s; "
               f"peak RSS so far {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20:.1f} GiB)")
+    if args.precompute:
+        # train.pairs.precompute_edge_init: every row's edges simulated when its sequence is read
+        representation = args.representations[0]
+        config = real_config(args.data, args.split, representation, args.batch, precompute_edges=True)
+        sampler = PairSampler(config)
+        start = time.perf_counter()
+        for key in range(len(sampler.source.dataset)):
+            track = sampler.source.track_for(0, 0, _Fixed(key))
+            valid = np.all(np.isfinite(track.boxes), axis=1) & np.all(track.boxes[:, 2:] > 0, axis=1)
+            sampler._warm_edges(track, np.flatnonzero(valid))
+        seconds = time.perf_counter() - start
+        result = measure(config, sampler, args.steps, first_index=30_000)
+        rows_key = (representation, "precomp")
+        rows[rows_key] = result
+        print(f"{representation:<16} {'precomp':<9} {result['pairs_s']:>8.2f} {result['data_share']:>9.1%} "
+              f"{result['data_ms']:>8.0f} {result['net_ms']:>8.0f} {result['data_cpu_ms']:>11.0f} "
+              f"{result['net_cpu_ms']:>10.0f}   (one-off: read and simulate every row's edges in {seconds:.0f} s; "
+              f"peak RSS so far {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20:.1f} GiB)")
     if args.reload_steps:
         representation = args.representations[0]
         config = real_config(args.data, args.split, representation, args.batch)
@@ -160,7 +183,7 @@ def main() -> None:
         print(f"\nin-memory source (cold) vs reloading each pair ({representation}): "
               f"{cold['pairs_s'] / reload['pairs_s']:.1f}x the pairs/s, data time "
               f"{reload['data_ms'] / cold['data_ms']:.0f}x lower per step")
-    for source in ("cold", "warm"):
+    for source in ("cold", "warm", "precomp"):
         shares = [r["data_share"] for (_, s), r in rows.items() if s == source]
         if not shares:
             continue

@@ -288,3 +288,18 @@ def test_train_cli_applies_data_before_settings_that_need_it(split_dir):
                               "--set", "train.procedural_fraction=0.5"])
     config = build_config(args)
     assert (config.train.source, config.train.procedural_fraction) == ("dataset", 0.5)
+
+
+def test_precomputed_edge_initialisation_gives_the_same_pairs(split_dir):
+    pairs = {"edge_init": True, "min_events": 1, "search_window_gt_interval": True, "max_gap_us": 10 * ROW_US}
+    lazy = PairSampler(tiny_config(split_dir, data_split="train", pairs=pairs))
+    eager = PairSampler(tiny_config(split_dir, data_split="train", pairs={**pairs, "precompute_edge_init": True}))
+    first = eager.pair(0, 0)
+    # the first pair of a sequence simulated every valid row of it
+    assert len(eager._edge_cache) == 16 and eager._warmed == {first.sequence}
+    for index in range(6):
+        a, b = lazy.pair(0, index), eager.pair(0, index)
+        assert a.sequence == b.sequence and a.template_window == b.template_window
+        for field in ("x", "y", "t", "p"):
+            np.testing.assert_array_equal(getattr(a.template, field), getattr(b.template, field))
+            np.testing.assert_array_equal(getattr(a.search, field), getattr(b.search, field))

@@ -87,6 +87,10 @@ class PairConfig(StrictConfig):
     max_stretch: float = 0.05
     #: build the template from target edge initialisation of the frame at the template time
     edge_init: bool = True
+    #: sequence-directory sources: simulate the edge initialisation of every valid GT row of a
+    #: sequence when it is first read (about 5 ms a row), so that no training step pays for it
+    #: later; the pairs are the same either way
+    precompute_edge_init: bool = False
     #: skip pairs whose template or search region holds fewer events than this
     min_events: int = 10
 

@@ -189,11 +189,17 @@ class PairSampler:
         self.source = source if source is not None else make_source(config)
         self._edge_cache: OrderedDict[tuple[str, int], EventStream] = OrderedDict()
         self.distill = config.train.distill_from is not None and config.model.representation != "frames"
+        self.precompute_edges = (self.pairs.precompute_edge_init and self.pairs.edge_init
+                                 and isinstance(self.source, (DatasetSource, MixedSource))
+                                 and config.model.representation != "frames")
+        self._warmed: set[str] = set()
 
     def pair(self, epoch: int, index: int) -> TrainingPair:
         rng = np.random.default_rng(derive_seed(self.config.train.seed, 0, epoch, index))
         track = self.source.track_for(epoch, index, rng)
         rows = np.flatnonzero(np.all(np.isfinite(track.boxes), axis=1) & np.all(track.boxes[:, 2:] > 0, axis=1))
+        if self.precompute_edges and track.name not in self._warmed:
+            self._warm_edges(track, rows)
         if len(rows) < 2:
             raise SequenceError(f"{track.name}: fewer than two GT rows with a valid box; cannot draw pairs")
         last = None
@@ -280,6 +286,14 @@ class PairSampler:
                                     template_image=_image_crop(track.frame(template_row), z_region, exemplar),
                                     search_image=_image_crop(track.frame(search_row), x_region, instance))
         return TrainingPair(template, search, z_window, x_window, track.name)
+
+    def _warm_edges(self, track: Track, rows: np.ndarray) -> None:
+        """Simulate the edge initialisation of every row of a real sequence (``precompute_edge_init``)."""
+        self._warmed.add(track.name)
+        if track.frames is None or track.name.startswith("scene-"):
+            return
+        for row in rows:
+            self._edge_events(track, int(row), track.frame(int(row)), int(track.timestamps_us[row]))
 
     def _edge_events(self, track: Track, row: int, frame: np.ndarray, t_us: int) -> EventStream:
         """The edge initialisation of GT row ``row``, over every region augmentation can draw.
