@@ -24,7 +24,6 @@ import resource
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from siamevent.models import SiamEventNet
@@ -46,9 +45,9 @@ REAL_PAIRS = [
 class ReloadingSource(DatasetSource):
     """Reads the sequence of every pair from disk again, as a cache far smaller than the split did."""
 
-    def track_for(self, epoch, index, rng):
+    def track(self, key):
         self._tracks.clear()
-        return super().track_for(epoch, index, rng)
+        return super().track(key)
 
 
 def real_config(data: Path, split: str, representation: str, batch: int,
@@ -102,16 +101,8 @@ def preload(sampler: PairSampler) -> float:
     """Read every sequence of the split once (the in-memory source's one-off cost)."""
     start = time.perf_counter()
     for key in range(len(sampler.source.dataset)):
-        sampler.source.track_for(0, 0, _Fixed(key))
+        sampler.source.track(key)
     return time.perf_counter() - start
-
-
-class _Fixed:
-    def __init__(self, key: int):
-        self.key = key
-
-    def integers(self, n: int) -> int:
-        return self.key
 
 
 def main() -> None:
@@ -160,9 +151,7 @@ def main() -> None:
         sampler = PairSampler(config)
         start = time.perf_counter()
         for key in range(len(sampler.source.dataset)):
-            track = sampler.source.track_for(0, 0, _Fixed(key))
-            valid = np.all(np.isfinite(track.boxes), axis=1) & np.all(track.boxes[:, 2:] > 0, axis=1)
-            sampler._warm_edges(track, np.flatnonzero(valid))
+            sampler.precompute_edge_init(sampler.source.track(key))
         seconds = time.perf_counter() - start
         result = measure(config, sampler, args.steps, first_index=30_000)
         rows_key = (representation, "precomp")

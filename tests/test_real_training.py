@@ -257,7 +257,7 @@ def test_validation_with_edge_init_then_forked_loader_workers_in_the_next_epoch(
 def test_validator_applies_its_tracker_overrides(split_dir):
     from siamevent.training.validation import Validator
 
-    net = SiamEventNet(tiny_config(split_dir).model)
+    net = SiamEventNet(tiny_config(split_dir).model).eval()
     capped = Validator(str(split_dir), "val", "fast")._tracker(net)
     uncapped = Validator(str(split_dir), "val", "fast", ("max_search_density=0", "num_scales=3"))._tracker(net)
     assert capped.config.max_search_density == 0.15 and capped.config.num_scales == 1

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from siamevent.cli import main
-from siamevent.data.sequence import Dataset, Sequence
-from siamevent.data.simulate_folder import is_video_collection, remove_stale_staging, simulate_folder
+from siamevent.data.sequence import Dataset, Sequence, remove_stale_staging
+from siamevent.data.simulate_folder import is_video_collection, simulate_folder
 
 WIDTH, HEIGHT, NUM_FRAMES = 40, 30, 4
 

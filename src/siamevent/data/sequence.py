@@ -352,6 +352,25 @@ def check_replaceable(path: Path, overwrite: bool) -> None:
         )
 
 
+def remove_stale_staging(out_dir: Path, names: set[str]) -> list[Path]:
+    """Delete the staging folders a killed run left beside ``out_dir/NAME`` for each of ``names``."""
+    removed = []
+    if not out_dir.is_dir():
+        return removed
+    for entry in out_dir.iterdir():
+        if not (entry.is_dir() and entry.name.startswith(".")):
+            continue
+        stem = entry.name[1:]
+        for name in names:
+            # simulate_to_sequence stages in ".NAME.staging.XXXX", Sequence.create in ".NAME.XXXXXXXX".
+            if stem.startswith(name + ".") and (stem[len(name) + 1:].startswith("staging.") or "." not in stem[len(name) + 1:]):
+                shutil.rmtree(entry, ignore_errors=True)
+                removed.append(entry)
+                break
+    return removed
+
+
+
 def read_split(dataset_dir: str | os.PathLike, split: str) -> list[str]:
     """The sequence names of ``split`` in ``dataset_dir/splits.json`` (``{"train": [...], "val": [...]}``)."""
     path = Path(dataset_dir) / SPLITS_FILE

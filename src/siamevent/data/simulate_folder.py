@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-import shutil
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -24,7 +23,13 @@ from pathlib import Path
 from tqdm import tqdm
 
 from siamevent.data.inputs import IMAGE_SUBDIRS, OTB_GT_FILE, VIDEO_SUFFIXES, VOT_GT_FILE, _list_images
-from siamevent.data.sequence import EVENTS_FILE, SPLITS_FILE, is_sequence_dir
+from siamevent.data.sequence import (
+    EVENTS_FILE,
+    SPLITS_FILE,
+    Sequence,
+    is_replaceable_sequence,
+    remove_stale_staging,
+)
 from siamevent.errors import SequenceError, SiamEventError
 from siamevent.io_utils import atomic_write_text
 from siamevent.simulator import SimulatorConfig
@@ -56,28 +61,6 @@ def output_name(entry: Path) -> str:
     return entry.stem if entry.is_file() else entry.name
 
 
-def remove_stale_staging(out_dir: Path, names: set[str]) -> list[Path]:
-    """Delete staging folders a killed run left for the videos of this collection."""
-    removed = []
-    if not out_dir.is_dir():
-        return removed
-    for entry in out_dir.iterdir():
-        if not (entry.is_dir() and entry.name.startswith(".")):
-            continue
-        stem = entry.name[1:]
-        for name in names:
-            # simulate_to_sequence stages in ".NAME.staging.XXXX", Sequence.create in ".NAME.XXXXXXXX".
-            if stem.startswith(name + ".") and (stem[len(name) + 1:].startswith("staging.") or "." not in stem[len(name) + 1:]):
-                shutil.rmtree(entry, ignore_errors=True)
-                removed.append(entry)
-                break
-    return removed
-
-
-def is_complete(sequence_dir: Path) -> bool:
-    return is_sequence_dir(sequence_dir) and (sequence_dir / EVENTS_FILE).is_file()
-
-
 @dataclass
 class VideoResult:
     name: str
@@ -104,7 +87,7 @@ class FolderReport:
         return sum(r.num_events for r in self.results if r.status != "failed")
 
 
-def _simulate_one(entry: str, out: str, config_dict: dict, fps, upsample_fps, blur_ns) -> VideoResult:
+def _simulate_one(entry: str, out: str, config: SimulatorConfig, fps, upsample_fps, blur_ns) -> VideoResult:
     from siamevent.data.inputs import load_video_input
     from siamevent.data.simulate_sequence import simulate_to_sequence
 
@@ -113,7 +96,7 @@ def _simulate_one(entry: str, out: str, config_dict: dict, fps, upsample_fps, bl
     try:
         video = load_video_input(entry, fps=fps)
         sequence = simulate_to_sequence(
-            video, out, config=SimulatorConfig.from_dict(config_dict), upsample_fps=upsample_fps,
+            video, out, config=config, upsample_fps=upsample_fps,
             blur_ns=blur_ns, overwrite=True, progress=False,
         )
     except SiamEventError as exc:
@@ -169,8 +152,8 @@ def simulate_folder(
     for entry, name in zip(entries, names):
         target = out_dir / name
         if target.exists() and not overwrite:
-            if is_complete(target):
-                meta = _read_meta(target)
+            if is_replaceable_sequence(target):
+                meta = Sequence(target).meta
                 report.results.append(VideoResult(name, "skipped", meta.get("num_frames", 0), meta.get("num_events", 0)))
                 continue
             report.results.append(VideoResult(
@@ -180,7 +163,7 @@ def simulate_folder(
         todo.append((entry, target))
 
     bar = tqdm(total=len(todo), desc="simulate", unit="video", disable=not progress)
-    args = [(str(e), str(t), config.to_dict(), fps, upsample_fps, tuple(blur_ns)) for e, t in todo]
+    args = [(str(e), str(t), config, fps, upsample_fps, tuple(blur_ns)) for e, t in todo]
     if workers == 1 or len(todo) <= 1:
         for job in args:
             result = _simulate_one(*job)
@@ -202,11 +185,3 @@ def simulate_folder(
     report.disk_bytes = sum(directory_bytes(out_dir / r.name) for r in report.results if r.status != "failed")
     return report
 
-
-def _read_meta(sequence_dir: Path) -> dict:
-    import json
-
-    try:
-        return json.loads((sequence_dir / "meta.json").read_text())
-    except (OSError, ValueError):
-        return {}

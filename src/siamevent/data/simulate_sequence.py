@@ -38,6 +38,7 @@ from siamevent.data.sequence import (
     blur_dir_name,
     check_replaceable,
     recover_replaced,
+    remove_stale_staging,
     write_timestamps_us,
 )
 from siamevent.errors import ConfigError, SequenceError
@@ -174,8 +175,6 @@ def simulate_to_sequence(
         # A run killed mid-replacement left the old sequence aside; one killed while
         # simulating left staging folders. Both are ours (our prefixes) and only this
         # process may write this output now, so settle them before anything else.
-        from siamevent.data.simulate_folder import remove_stale_staging
-
         recover_replaced(out_dir)
         remove_stale_staging(out_dir.parent, {out_dir.name})
         check_replaceable(out_dir, overwrite)

@@ -59,9 +59,16 @@ class Track:
     boxes: np.ndarray
     timestamps_us: np.ndarray
     frames: object | None  # indexable by GT row -> BGR uint8 image, or None
+    #: a scene generated for a few pairs only, not worth simulating every row's edges for
+    procedural: bool = False
 
     def frame(self, row: int) -> np.ndarray | None:
         return None if self.frames is None else self.frames[row]
+
+    @property
+    def valid_rows(self) -> np.ndarray:
+        """GT rows with a finite box of positive size."""
+        return np.flatnonzero(np.all(np.isfinite(self.boxes), axis=1) & np.all(self.boxes[:, 2:] > 0, axis=1))
 
 
 class _FrameFiles:
@@ -119,7 +126,8 @@ class GeneratorSource:
             from siamevent.scenes.generator import generate_scene
 
             scene = generate_scene(self.scene_config, key)
-            self._cache[key] = Track(f"scene-{key}", scene.events, scene.boxes, scene.timestamps_us, scene.frames)
+            self._cache[key] = Track(f"scene-{key}", scene.events, scene.boxes, scene.timestamps_us, scene.frames,
+                                     procedural=True)
             while len(self._cache) > SCENE_CACHE_SIZE:
                 self._cache.popitem(last=False)
         return self._cache[key]
@@ -143,7 +151,10 @@ class DatasetSource:
         self._tracks: dict[int, Track] = {}
 
     def track_for(self, epoch: int, index: int, rng: np.random.Generator) -> Track:
-        key = int(rng.integers(len(self.dataset)))
+        return self.track(int(rng.integers(len(self.dataset))))
+
+    def track(self, key: int) -> Track:
+        """Sequence ``key`` of the dataset, read on first use."""
         if key not in self._tracks:
             sequence = self.dataset[key]
             frames = None
@@ -190,16 +201,15 @@ class PairSampler:
         self._edge_cache: OrderedDict[tuple[str, int], EventStream] = OrderedDict()
         self.distill = config.train.distill_from is not None and config.model.representation != "frames"
         self.precompute_edges = (self.pairs.precompute_edge_init and self.pairs.edge_init
-                                 and isinstance(self.source, (DatasetSource, MixedSource))
                                  and config.model.representation != "frames")
         self._warmed: set[str] = set()
 
     def pair(self, epoch: int, index: int) -> TrainingPair:
         rng = np.random.default_rng(derive_seed(self.config.train.seed, 0, epoch, index))
         track = self.source.track_for(epoch, index, rng)
-        rows = np.flatnonzero(np.all(np.isfinite(track.boxes), axis=1) & np.all(track.boxes[:, 2:] > 0, axis=1))
-        if self.precompute_edges and track.name not in self._warmed:
-            self._warm_edges(track, rows)
+        rows = track.valid_rows
+        if self.precompute_edges and not track.procedural and track.name not in self._warmed:
+            self.precompute_edge_init(track)
         if len(rows) < 2:
             raise SequenceError(f"{track.name}: fewer than two GT rows with a valid box; cannot draw pairs")
         last = None
@@ -287,12 +297,12 @@ class PairSampler:
                                     search_image=_image_crop(track.frame(search_row), x_region, instance))
         return TrainingPair(template, search, z_window, x_window, track.name)
 
-    def _warm_edges(self, track: Track, rows: np.ndarray) -> None:
-        """Simulate the edge initialisation of every row of a real sequence (``precompute_edge_init``)."""
+    def precompute_edge_init(self, track: Track) -> None:
+        """Simulate the edge initialisation of every valid row of ``track`` now (``precompute_edge_init``)."""
         self._warmed.add(track.name)
-        if track.frames is None or track.name.startswith("scene-"):
+        if track.frames is None:
             return
-        for row in rows:
+        for row in track.valid_rows:
             self._edge_events(track, int(row), track.frame(int(row)), int(track.timestamps_us[row]))
 
     def _edge_events(self, track: Track, row: int, frame: np.ndarray, t_us: int) -> EventStream:

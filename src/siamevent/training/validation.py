@@ -33,8 +33,8 @@ class Validator:
         self.tracker_preset = tracker_preset
         self.overrides = parse_tracker_overrides(list(tracker_set))
 
-    def _tracker(self, net: nn.Module):
-        snapshot = copy.deepcopy(getattr(net, "module", net)).cpu().eval()
+    def _tracker(self, snapshot: nn.Module):
+        """A fresh tracker on ``snapshot``, a frozen copy of the network (see ``__call__``)."""
         if snapshot.uses_events:
             from siamevent.tracking.config import tracker_preset
             from siamevent.tracking.siamevent_tracker import SiamEventTracker
@@ -50,9 +50,11 @@ class Validator:
         from siamevent.evaluation.metrics import mean_curves, sequence_curves
 
         start = time.perf_counter()
+        # One copy per validation: the network under training keeps its mode and device.
+        snapshot = copy.deepcopy(getattr(net, "module", net)).cpu().eval()
         curves = {}
         for sequence in self.dataset:
-            result = self._tracker(net).track_sequence(sequence)
+            result = self._tracker(snapshot).track_sequence(sequence)
             curves[sequence.name] = sequence_curves(result.boxes, sequence.groundtruth)
         overall = mean_curves(list(curves.values()))
         return ValidationResult(
