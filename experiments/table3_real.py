@@ -41,6 +41,7 @@ VARIANTS = {
     "voxel2": (["model.representation=voxel2"], "siamfc"),
     "est": (["model.representation=est"], "siamfc"),
     "count2-mean": (["model.representation=count2", "model.input_norm=mean"], "siamfc"),
+    "count1-mean": (["model.representation=count1", "model.input_norm=mean"], "siamfc"),
     "count2-log": (["model.representation=count2", "model.input_norm=log"], "siamfc"),
     "count2-scratch": (["model.representation=count2"], "scratch"),
     "count2-mean-mix50": (["model.representation=count2", "model.input_norm=mean",
@@ -49,9 +50,16 @@ VARIANTS = {
     # the response scale halves with the doubled feature count, as the fast preset's comment explains
     "count2-mean-w05-scratch": (["model.representation=count2", "model.input_norm=mean", "model.width_mult=0.5",
                                  "model.head_scale=0.005"], "scratch"),
-    "count2-nocap": (["model.representation=count2", "train.pairs.max_search_density=0", "NOCAP"], "siamfc"),
+    # trained without the density cap, so validated without it too
+    "count2-nocap": (["model.representation=count2", "train.pairs.max_search_density=0",
+                      "val:max_search_density=0"], "siamfc"),
     "count2-mean-nocap": (["model.representation=count2", "model.input_norm=mean",
-                           "train.pairs.max_search_density=0", "NOCAP"], "siamfc"),
+                           "train.pairs.max_search_density=0", "val:max_search_density=0"], "siamfc"),
+    # the edge initialisation's sweep floored at 2 px, in the pairs and in the validating tracker
+    "count2-mean-sweep2": (["model.representation=count2", "model.input_norm=mean",
+                            "train.pairs.edge_init_min_shift_px=2", "val:edge_init_min_shift_px=2"], "siamfc"),
+    "count1-mean-sweep2": (["model.representation=count1", "model.input_norm=mean",
+                            "train.pairs.edge_init_min_shift_px=2", "val:edge_init_min_shift_px=2"], "siamfc"),
     "est-shipped": (["model.representation=est"], str(SHIPPED_FAST)),
     # distilled from the frames network it starts from (train.distill_from is set to --init-backbone)
     "count2-distill": (["model.representation=count2", "DISTILL"], "siamfc"),
@@ -74,8 +82,8 @@ def train_command(variant: str, args: argparse.Namespace, out: Path) -> list[str
     elif start != "scratch":
         command += ["--init-weights", start]
     for setting in (*REAL_PAIR_SETTINGS, *settings):  # a variant's own settings come last and win
-        if setting == "NOCAP":  # trained without the density cap, so validated without it too
-            command += ["--val-tracker-set", "max_search_density=0"]
+        if setting.startswith("val:"):  # a TrackerConfig field of the validating tracker
+            command += ["--val-tracker-set", setting.removeprefix("val:")]
             continue
         if setting == "DISTILL":
             setting = f"train.distill_from={args.init_backbone}"

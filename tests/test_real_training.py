@@ -80,6 +80,29 @@ def test_cached_edge_initialisation_equals_simulating_the_exact_region(split_dir
             np.testing.assert_array_equal(getattr(from_cache, field), getattr(direct, field))
 
 
+def test_pairs_and_tracker_sweep_the_edge_initialisation_alike(split_dir):
+    """PairConfig.edge_init_min_shift_px reaches the pairs' templates as TrackerConfig's reaches the tracker's."""
+    from siamevent.simulator import target_edge_events
+
+    config = tiny_config(split_dir, data_split="train", pairs={"edge_init": True, "min_events": 1,
+                                                               "edge_init_min_shift_px": 3.0})
+    sampler = PairSampler(config)
+    track = sampler.source.track_for(0, 0, np.random.default_rng(0))
+    row = 3
+    frame, box, t_us = track.frame(row), track.boxes[row], int(track.timestamps_us[row])
+    floored = sampler._edge_events(track, row, frame, t_us)
+    paper = PairSampler(tiny_config(split_dir, data_split="train", pairs={"edge_init": True, "min_events": 1}))
+    assert len(floored) > len(paper._edge_events(track, row, frame, t_us))
+    whole = target_edge_events(frame, box, t_us, duration_us=config.train.pairs.template_window_us,
+                               min_shift_px=3.0)
+    x, y, w, h = (float(v) for v in box)
+    inside = lambda e: e.events[(e.x >= x) & (e.x < x + w) & (e.y >= y) & (e.y < y + h)]  # noqa: E731
+    # simulated on the region's sub-image, the target's own events equal the whole frame's
+    np.testing.assert_array_equal(inside(floored), inside(whole))
+    with pytest.raises(ConfigError, match="edge_init_min_shift_px"):
+        tiny_config(split_dir, pairs={"edge_init_min_shift_px": -1.0})
+
+
 def test_input_normalisations():
     x = torch.rand(2, 4, 15, 15) * (torch.rand(2, 4, 15, 15) > 0.7)
     mean = normalize_crops(x, "mean")

@@ -412,6 +412,24 @@ def test_target_edge_events_shift_scales_with_the_target():
         target_edge_events(frame, (25, 15, 30, 20), duration_us=4)
 
 
+def test_min_shift_px_is_a_floor_under_the_sweep_of_small_targets():
+    from siamevent.simulator.edge_init import sweep_length
+
+    assert sweep_length(30, 20) == pytest.approx(0.5)
+    assert sweep_length(30, 20, min_shift_px=2.0) == 2.0
+    assert sweep_length(300, 200, min_shift_px=2.0) == pytest.approx(5.0)  # large targets keep the paper's
+    frame = rectangle_scene()
+    paper = target_edge_events(frame, (25, 15, 30, 20))
+    floored = target_edge_events(frame, (25, 15, 30, 20), min_shift_px=2.0)
+    assert len(floored) > len(paper)
+    x = floored.x.astype(int)
+    assert ((x >= 25) & (x <= 28)).sum() > 0 and ((x >= 55) & (x <= 58)).sum() > 0  # both sides, a band wide
+    np.testing.assert_array_equal(target_edge_events(frame, (25, 15, 30, 20), min_shift_px=0.3).events,
+                                  paper.events)  # a floor below 0.01 (w + h) changes nothing
+    with pytest.raises(SimulationError, match="min_shift_px"):
+        target_edge_events(frame, (25, 15, 30, 20), min_shift_px=float("nan"))
+
+
 # ----------------------------------------------------------------- blur
 def test_merge_frames_averages_and_keeps_dtype():
     frames = [np.full((2, 3), v, np.uint8) for v in (10, 20, 31)]

@@ -9,7 +9,7 @@ import torch
 from siamevent.crops import embed_region
 from siamevent.errors import CheckpointError, ConfigError, TrackingError
 from siamevent.events import EventStream
-from siamevent.geometry import search_region_size
+from siamevent.geometry import search_region_size, target_region_size
 from siamevent.models import SiamEventNet
 from siamevent.tracking import pretrained
 from siamevent.tracking.config import TrackerConfig, tracker_preset
@@ -289,6 +289,23 @@ def test_low_peak_logit_holds_the_box(square):
     np.testing.assert_allclose(result.boxes, np.repeat(boxes[:1], len(ts), axis=0))
 
 
+def test_template_update_blends_features_of_the_located_target(square):
+    stream, boxes, ts = square
+    fixed, updated = make_tracker(), make_tracker(template_update_rate=0.25)
+    for tracker in (fixed, updated):
+        tracker.init(tracker.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+    initial = updated.locator._template.clone()
+    window = fixed.window(stream, int(ts[0]), int(ts[1]))
+    assert fixed.update(window, int(ts[1])) == updated.update(window, int(ts[1]))  # same search, same box
+    assert torch.equal(fixed.locator._template, initial)  # rate 0 keeps the init template
+    target = updated.embed_regions(window, updated._center, [target_region_size(*updated._size)],
+                                   updated.exemplar_size, int(ts[0]), int(ts[1]))
+    new_features = updated.locator.branches.template(target)
+    torch.testing.assert_close(updated.locator._template, 0.75 * initial + 0.25 * new_features)
+    with pytest.raises(ConfigError, match="template_update_rate"):
+        tracker_preset("fast", template_update_rate=1.5)
+
+
 # ------------------------------------------------------------------ tracking and robustness
 def test_track_yields_one_finite_box_per_timestamp(square):
     stream, boxes, ts = square
@@ -400,6 +417,10 @@ def test_track_sequence_uses_edge_initialisation(tmp_path, square):
     streamed.edge_init_template = recorded
     stream_track(streamed, sequence, StreamingOptions())
     assert len(templates) == 1 and templates[0][0] is not None
+
+    # a floor under the sweep (edge_init_min_shift_px) reaches the tracker's template
+    floored, _ = make_tracker(edge_init_min_shift_px=3.0).edge_init_template(sequence, boxes[0], int(ts[0]))
+    assert len(floored) > len(events)
 
 
 def test_frames_network_is_refused():

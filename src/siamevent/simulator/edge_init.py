@@ -3,6 +3,11 @@
 The paper moves the simulator's virtual camera over the first frame,
 horizontally then vertically, by 0.01 x (target width + height) pixels, so that
 the target's edges of every orientation fire, not only those across the motion.
+
+``min_shift_px`` puts a floor under that sweep. The paper's targets span a hundred
+pixels or more, so 0.01 x (w + h) moves the camera by a pixel or two; the targets of
+videos 320 px wide span 5 to 60 pixels, and their sweep of 0.05 to 0.9 px fires only
+the sharpest edges, while one tracker update sees several pixels of real motion.
 """
 
 from __future__ import annotations
@@ -25,6 +30,11 @@ def camera_path(shift_px: float, steps: int) -> list[tuple[float, float]]:
     return offsets
 
 
+def sweep_length(box_w: float, box_h: float, shift_fraction: float = 0.01, min_shift_px: float = 0.0) -> float:
+    """How far (pixels, per axis) the virtual camera moves for a ``box_w`` x ``box_h`` target."""
+    return max(shift_fraction * (float(box_w) + float(box_h)), float(min_shift_px))
+
+
 def target_edge_events(
     frame: np.ndarray,
     box,
@@ -33,17 +43,21 @@ def target_edge_events(
     shift_fraction: float = 0.01,
     steps: int = 8,
     duration_us: int = 10_000,
+    min_shift_px: float = 0.0,
 ) -> EventStream:
     """Events of a virtual camera sweep over ``frame``, timestamped in ``(t_us - duration_us, t_us]``.
 
     ``box`` is the target ``x, y, w, h``; only its size matters (it sets the sweep
-    length). Events are in full sensor coordinates; the tracker crops them.
+    length: ``max(shift_fraction * (w + h), min_shift_px)``). Events are in full sensor
+    coordinates; the tracker crops them.
     """
     _, _, box_w, box_h = check_box(box, "target_edge_events: box")
     if steps < 1:
         raise SimulationError(f"target_edge_events: steps must be >= 1, got {steps}")
     if not shift_fraction > 0:
         raise SimulationError(f"target_edge_events: shift_fraction must be > 0, got {shift_fraction}")
+    if not min_shift_px >= 0:
+        raise SimulationError(f"target_edge_events: min_shift_px must be >= 0, got {min_shift_px}")
     num_moves = 2 * steps
     if duration_us < num_moves:
         raise SimulationError(
@@ -55,7 +69,7 @@ def target_edge_events(
     simulator = EventSimulator(width, height, config)
     t_start = int(t_us) - int(duration_us)
     chunks = []
-    for k, (dx, dy) in enumerate(camera_path(shift_fraction * (box_w + box_h), steps)):
+    for k, (dx, dy) in enumerate(camera_path(sweep_length(box_w, box_h, shift_fraction, min_shift_px), steps)):
         warp = np.float32([[1, 0, dx], [0, 1, dy]])
         moved = cv2.warpAffine(image, warp, (width, height), flags=cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_REPLICATE)

@@ -48,6 +48,9 @@ class TrackerConfig(StrictConfig):
     #: build the template from the simulated target edges of the first frame when a
     #: sequence has frames (the paper's target edge initialisation)
     edge_init: bool = True
+    #: floor (pixels) under the edge initialisation's sweep of 0.01 (w + h): the
+    #: network must have been trained with the same (``PairConfig.edge_init_min_shift_px``)
+    edge_init_min_shift_px: float = 0.0
     window_mode: Literal["since_last", "duration", "count"] = "since_last"
     #: cap on the search region's event density (events per pixel); 0 = no cap. When the
     #: window holds more, only its latest events up to the cap are embedded (the edge
@@ -56,6 +59,11 @@ class TrackerConfig(StrictConfig):
     #: keep the previous box when the winning response peak (a logit: the network's
     #: target/background decision is at 0) is below this; None always moves (SiamFC)
     min_peak_logit: float | None = None
+    #: after each located update, blend the template features toward those of the
+    #: target region in that update's window: z <- (1 - rate) z + rate z_new (0 keeps the
+    #: init template, as SiamFC and the paper do). The edge-initialisation template sees
+    #: a sub-pixel sweep; the updates see real motion, so their events look different
+    template_update_rate: float = 0.0
     window_duration_us: int = 20_000
     window_event_count: int = 20_000
     #: the template's time window; 20 ms, like the training pairs' ``PairConfig.template_window_us``
@@ -86,6 +94,14 @@ class TrackerConfig(StrictConfig):
         if self.response_upsample < 1:
             raise ConfigError(
                 f"TrackerConfig.response_upsample must be >= 1, got {self.response_upsample}"
+            )
+        if not 0.0 <= self.template_update_rate <= 1.0:
+            raise ConfigError(
+                f"TrackerConfig.template_update_rate must be in [0, 1], got {self.template_update_rate}"
+            )
+        if not self.edge_init_min_shift_px >= 0:
+            raise ConfigError(
+                f"TrackerConfig.edge_init_min_shift_px must be >= 0, got {self.edge_init_min_shift_px}"
             )
         if self.max_search_density < 0:
             raise ConfigError(

@@ -117,6 +117,14 @@ class SiameseLocator:
             )
         self._template = self.branches.template(z)
 
+    def blend_template(self, template: np.ndarray, rate: float) -> None:
+        """Move the kept template features toward those of ``template`` by ``rate``."""
+        if self._template is None:
+            raise TrackingError("set_template() must be called before blend_template()")
+        previous = self._template
+        self.set_template(template)
+        self._template = (1.0 - rate) * previous + rate * self._template
+
     @property
     def has_template(self) -> bool:
         return self._template is not None

@@ -189,6 +189,10 @@ class SiamEventTracker(EventTracker):
             self.num_held += 1
             return self.box
         self._center, self._size = location.center, location.target_size
+        if self.config.template_update_rate > 0:
+            template = self.embed_regions(events, self._center, [target_region_size(*self._size)],
+                                          self.exemplar_size, t0, t_us)
+            self.locator.blend_template(template, self.config.template_update_rate)
         return self.box
 
     def cap_search_density(self, events: EventStream, search_size, t0: int) -> tuple[EventStream, int]:
@@ -273,7 +277,8 @@ class SiamEventTracker(EventTracker):
         # The sweep spans the template window, as in the training pairs
         # (siamevent.training.pairs), so template times normalise the same way.
         span = self.config.template_window_us
-        events = target_edge_events(frame, box, t_us=t_us, duration_us=span)
+        events = target_edge_events(frame, box, t_us=t_us, duration_us=span,
+                                    min_shift_px=self.config.edge_init_min_shift_px)
         return events, (t_us - span, t_us)
 
     def track_sequence(self, sequence, init_box=None, timestamps_us=None) -> TrackResult:

@@ -87,6 +87,9 @@ class PairConfig(StrictConfig):
     max_stretch: float = 0.05
     #: build the template from target edge initialisation of the frame at the template time
     edge_init: bool = True
+    #: floor (pixels) under the edge initialisation's virtual-camera sweep of 0.01 (w + h);
+    #: 0 is the paper's sweep. Match ``TrackerConfig.edge_init_min_shift_px`` at test time
+    edge_init_min_shift_px: float = 0.0
     #: sequence-directory sources: simulate the edge initialisation of every valid GT row of a
     #: sequence when it is first read (about 5 ms a row), so that no training step pays for it
     #: later; the pairs are the same either way
@@ -107,6 +110,8 @@ class PairConfig(StrictConfig):
                 )
         if self.max_search_density < 0:
             raise ConfigError(f"PairConfig.max_search_density={self.max_search_density} must be >= 0")
+        if not self.edge_init_min_shift_px >= 0:
+            raise ConfigError(f"PairConfig.edge_init_min_shift_px={self.edge_init_min_shift_px} must be >= 0")
         if self.max_overlap_us < 0:
             raise ConfigError(f"PairConfig.max_overlap_us={self.max_overlap_us} must be >= 0")
         if not 0 <= self.max_stretch < 1:

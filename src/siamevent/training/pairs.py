@@ -321,7 +321,7 @@ class PairSampler:
             grow = (1.0 + self.pairs.max_stretch) * (1.0 + 2.0 * self.pairs.max_shift_px / self.model.exemplar_size)
             region = (x + w / 2.0, y + h / 2.0, rw * grow + 2.0, rh * grow + 2.0)
             cached = _edge_init_events(frame, box, t_us, self.pairs.template_window_us, region,
-                                       self.model.exemplar_size)
+                                       self.model.exemplar_size, self.pairs.edge_init_min_shift_px)
             self._edge_cache[key] = cached
             while len(self._edge_cache) > EDGE_CACHE_SIZE:
                 self._edge_cache.popitem(last=False)
@@ -354,21 +354,23 @@ def _image_crop(frame: np.ndarray | None, region, out_size: int) -> np.ndarray:
     return np.ascontiguousarray(np.moveaxis(crop, -1, 0), dtype=np.float32)
 
 
-def _edge_init_events(frame: np.ndarray, box, t_us: int, duration_us: int, region, out_size: int) -> EventStream:
+def _edge_init_events(frame: np.ndarray, box, t_us: int, duration_us: int, region, out_size: int,
+                      min_shift_px: float = 0.0) -> EventStream:
     """Target edge initialisation (paper Sec. 3.4) simulated on the region's part of the frame only.
 
-    The virtual camera moves by 0.01 (w + h) per step, so a margin a little larger
-    than that keeps the sub-image's own borders from firing inside the region.
-    The events come back in sensor coordinates.
+    A margin of twice the virtual camera's sweep keeps the sub-image's own borders
+    from firing inside the region. The events come back in sensor coordinates.
     """
     from siamevent.simulator import target_edge_events
+    from siamevent.simulator.edge_init import sweep_length
 
     height, width = frame.shape[:2]
     ox, oy, gw, gh = region_grid(*region, out_size, width, height)
-    margin = 4 + math.ceil(0.02 * (float(box[2]) + float(box[3])))
+    margin = 4 + math.ceil(2.0 * sweep_length(box[2], box[3], min_shift_px=min_shift_px))
     x0, y0 = max(ox - margin, 0), max(oy - margin, 0)
     x1, y1 = min(ox + gw + margin, width), min(oy + gh + margin, height)
-    local = target_edge_events(frame[y0:y1, x0:x1], box, t_us, duration_us=duration_us)
+    local = target_edge_events(frame[y0:y1, x0:x1], box, t_us, duration_us=duration_us,
+                               min_shift_px=min_shift_px)
     events = local.events.copy()
     events["x"] += x0
     events["y"] += y0
