@@ -1,6 +1,6 @@
-"""Peak memory of ``siamevent track`` on a large HDF5 file: does it stay bounded?
+"""Peak memory of ``siamevent track`` on a large event file: does it stay bounded?
 
-Writes a generated file of ``--events`` events (10^8 by default: uniform noise on a
+Writes a generated file (HDF5, or with ``--format npy`` a tonic-style structured ``.npy``) of ``--events`` events (10^8 by default: uniform noise on a
 640x480 sensor at ``--rate`` events/s, plus a bright square moving through it) chunk by
 chunk into a temporary folder, runs
 
@@ -14,11 +14,13 @@ The file is deleted at the end.
 
     python benchmarks/bench_memory.py                 # 10^8 events, ~1.3 GB of events
     python benchmarks/bench_memory.py --events 2e7 --compare-whole-read
+    python benchmarks/bench_memory.py --format npy --compare-whole-read
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import shutil
 import subprocess
 import sys
@@ -34,29 +36,56 @@ SQUARE = 40
 
 
 def write_recording(path: Path, num_events: int, rate_hz: float, seed: int = 0) -> float:
-    """Write ``num_events`` events at ``rate_hz``; returns the duration in seconds."""
-    from siamevent.events.container import EventStream
+    """Write ``num_events`` events at ``rate_hz`` (HDF5 or ``.npy`` by ``path``'s suffix); returns the duration in seconds."""
+    with _writer(path, num_events) as append:
+        _generate(append, num_events, rate_hz, seed)
+    return num_events / rate_hz
+
+
+@contextlib.contextmanager
+def _writer(path: Path, num_events: int):
+    from siamevent.events.container import TONIC_DTYPE
     from siamevent.events.hdf5 import hdf5_event_writer
+
+    if path.suffix == ".h5":
+        with hdf5_event_writer(path, WIDTH, HEIGHT) as append:
+            yield append
+        return
+    array = np.lib.format.open_memmap(path, mode="w+", dtype=TONIC_DTYPE, shape=(num_events,))
+    written = 0
+
+    def append(stream):
+        nonlocal written
+        part = array[written:written + len(stream)]
+        for field in ("x", "y", "t", "p"):
+            part[field] = getattr(stream, field)
+        written += len(stream)
+
+    yield append
+    array.flush()
+    del array
+
+
+def _generate(append, num_events: int, rate_hz: float, seed: int) -> None:
+    from siamevent.events.container import EventStream
 
     rng = np.random.default_rng(seed)
     step_us = 1e6 / rate_hz
-    with hdf5_event_writer(path, WIDTH, HEIGHT) as append:
-        for start in range(0, num_events, WRITE_CHUNK):
-            n = min(WRITE_CHUNK, num_events - start)
-            t = np.floor((start + np.arange(n)) * step_us).astype(np.int64)
-            x = rng.integers(0, WIDTH, n)
-            y = rng.integers(0, HEIGHT, n)
-            # a fifth of the events lie on the edges of a square moving right at 50 px/s
-            on_square = rng.random(n) < 0.2
-            cx = 100 + (t[on_square] * 5e-5) % (WIDTH - 200)
-            side = rng.integers(0, 4, on_square.sum())
-            along = rng.uniform(-SQUARE / 2, SQUARE / 2, on_square.sum())
-            ex = np.where(side < 2, cx + np.where(side == 0, -1, 1) * SQUARE / 2, cx + along)
-            ey = np.where(side < 2, HEIGHT / 2 + along, HEIGHT / 2 + np.where(side == 2, -1, 1) * SQUARE / 2)
-            x[on_square] = np.clip(np.rint(ex), 0, WIDTH - 1)
-            y[on_square] = np.clip(np.rint(ey), 0, HEIGHT - 1)
-            append(EventStream.from_arrays(x, y, t, rng.integers(0, 2, n), WIDTH, HEIGHT))
-    return num_events / rate_hz
+    for start in range(0, num_events, WRITE_CHUNK):
+        n = min(WRITE_CHUNK, num_events - start)
+        t = np.floor((start + np.arange(n)) * step_us).astype(np.int64)
+        x = rng.integers(0, WIDTH, n)
+        y = rng.integers(0, HEIGHT, n)
+        # a fifth of the events lie on the edges of a square moving right at 50 px/s
+        on_square = rng.random(n) < 0.2
+        cx = 100 + (t[on_square] * 5e-5) % (WIDTH - 200)
+        side = rng.integers(0, 4, on_square.sum())
+        along = rng.uniform(-SQUARE / 2, SQUARE / 2, on_square.sum())
+        ex = np.where(side < 2, cx + np.where(side == 0, -1, 1) * SQUARE / 2, cx + along)
+        ey = np.where(side < 2, HEIGHT / 2 + along, HEIGHT / 2 + np.where(side == 2, -1, 1) * SQUARE / 2)
+        x[on_square] = np.clip(np.rint(ex), 0, WIDTH - 1)
+        y[on_square] = np.clip(np.rint(ey), 0, HEIGHT - 1)
+        append(EventStream.from_arrays(x, y, t, rng.integers(0, 2, n), WIDTH, HEIGHT))
 
 
 def peak_rss_bytes(command: list[str]) -> tuple[int, float]:
@@ -81,12 +110,13 @@ def main() -> None:
     parser.add_argument("--track-seconds", type=float, default=2.0, help="span tracked from the start (default 2)")
     parser.add_argument("--every-ms", type=float, default=10.0, help="box interval (default 10 ms)")
     parser.add_argument("--compare-whole-read", action="store_true", help="also measure read_events(FILE)")
+    parser.add_argument("--format", choices=("h5", "npy"), default="h5", help="file format (default h5)")
     parser.add_argument("--tmp", default=None, help="folder for the file (default: the system temp folder)")
     args = parser.parse_args()
 
     folder = Path(tempfile.mkdtemp(prefix="siamevent-bench-memory-", dir=args.tmp))
     try:
-        path = folder / "large.h5"
+        path = folder / f"large.{args.format}"
         start = time.perf_counter()
         duration = write_recording(path, int(args.events), args.rate)
         print(f"wrote {int(args.events):,} events ({duration:.1f} s of recording, "

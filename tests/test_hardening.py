@@ -393,3 +393,17 @@ def test_convert_checks_its_output_before_reading(tmp_path, capsys):
     (tmp_path / "blocker").write_text("")
     assert main(["convert", str(tmp_path / "e.h5"), str(tmp_path / "blocker" / "out.h5")]) == 1
     assert "OUT " in one_error_line(capsys, "convert")
+
+
+def test_stale_atomic_temporaries_are_removed_and_nothing_else(tmp_path):
+    from siamevent.io_utils import atomic_path, remove_stale_temporaries
+
+    with pytest.raises(KeyboardInterrupt), atomic_path(tmp_path / "plot.png") as tmp:
+        kept_name = tmp.name  # what a kill -9 at this point would leave behind
+        raise KeyboardInterrupt
+    (tmp_path / kept_name).write_bytes(b"half a plot")
+    user_files = ["notes.txt", ".hidden", ".a.tmp", "results.json.bak"]
+    for name in user_files:
+        (tmp_path / name).write_text("mine")
+    assert [p.name for p in remove_stale_temporaries(tmp_path)] == [kept_name]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(user_files)

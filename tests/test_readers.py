@@ -10,6 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from siamevent.errors import EventFormatError
 from siamevent.events.container import TONIC_DTYPE, EventStream
 from siamevent.events.formats.common import TruncatedFileWarning
 from siamevent.events.hdf5 import read_hdf5_time_range
@@ -64,6 +65,38 @@ def test_chunks_concatenate_to_the_full_read(tmp_path, stream, chunk_size, suffi
     assert sum(len(c) for c in chunks) == len(stream)
     if chunks:
         assert_same(EventStream.concatenate(chunks), read_events(path))
+
+
+@HYPOTHESIS
+@given(stream=streams(), chunk_size=st.integers(1, 60))
+def test_structured_numpy_files_stream_in_chunks(tmp_path, stream, chunk_size):
+    """A tonic-style .npy and an .npz holding one structured array are read chunk by chunk."""
+    structured = np.rec.fromarrays([stream.x, stream.y, stream.t, stream.p], names="x,y,t,p")
+    np.save(tmp_path / "e.npy", structured)
+    np.savez_compressed(tmp_path / "e.npz", events=structured)
+    for path in (tmp_path / "e.npy", tmp_path / "e.npz"):
+        chunks = list(iter_event_chunks(path, chunk_size))
+        whole = read_events(path)
+        assert all(len(c) <= chunk_size for c in chunks)
+        assert all((c.width, c.height) == (whole.width, whole.height) for c in chunks)
+        assert_same(EventStream.concatenate(chunks), whole)
+
+
+def test_truncated_numpy_files_fail_when_streamed_as_when_read(tmp_path):
+    stream = make_stream()
+    structured = np.rec.fromarrays([stream.x, stream.y, stream.t, stream.p], names="x,y,t,p")
+    np.save(tmp_path / "e.npy", structured)
+    data = (tmp_path / "e.npy").read_bytes()
+    (tmp_path / "cut.npy").write_bytes(data[: len(data) - 7])
+    with pytest.raises(EventFormatError, match="cut.npy"):
+        read_events(tmp_path / "cut.npy")
+    with pytest.raises(EventFormatError, match="cut.npy: .*truncated"):
+        list(iter_event_chunks(tmp_path / "cut.npy", 3))
+    write_events(stream, tmp_path / "e.npz")
+    data = (tmp_path / "e.npz").read_bytes()
+    (tmp_path / "cut.npz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(EventFormatError, match="cut.npz"):
+        list(iter_event_chunks(tmp_path / "cut.npz", 3))
 
 
 def test_write_is_atomic_and_leaves_no_temp_files(tmp_path):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -29,6 +30,24 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+#: the names :func:`atomic_path` gives its temporaries: ``.NAME.XXXXXXXX.tmp[.SUFFIX]``
+_TEMPORARY_NAME = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp(\.[^.]+)?$")
+
+
+def remove_stale_temporaries(folder: str | os.PathLike) -> list[Path]:
+    """Delete the temporaries :func:`atomic_path` left in ``folder`` when a run was killed.
+
+    Call it only while holding the folder's lock: a live writer's temporary looks the same.
+    Returns what was removed.
+    """
+    removed = []
+    for entry in Path(folder).iterdir():
+        if entry.is_file() and not entry.is_symlink() and _TEMPORARY_NAME.match(entry.name):
+            entry.unlink(missing_ok=True)
+            removed.append(entry)
+    return removed
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:

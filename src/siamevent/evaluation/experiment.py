@@ -302,7 +302,7 @@ def run_experiment(
     (:data:`SETTINGS_FILE`) equal these, replaced with ``overwrite``, and otherwise
     refused. ``on_resume(count)`` is told how many results were reused.
     """
-    from siamevent.io_utils import check_output_folder, exclusive_lock
+    from siamevent.io_utils import check_output_folder, exclusive_lock, remove_stale_temporaries
 
     out_dir = Path(out_dir)
     dataset = Dataset(dataset_dir)
@@ -313,6 +313,10 @@ def run_experiment(
         settings = experiment_settings(dataset_dir, tracker_names, [s.name for s in chosen], tracker_options,
                                        skip_first, streaming)
         resume = prepare_out_dir(out_dir, settings, tracker_names, overwrite)
+        # a killed run's half-written files (the lock says no writer is alive)
+        for folder in [out_dir, *(out_dir / name for name in tracker_names)]:
+            if folder.is_dir():
+                remove_stale_temporaries(folder)
         return _run_locked(dataset_dir, tracker_names, out_dir, chosen, skipped, settings, resume, workers=workers,
                            streaming=streaming, tracker_options=tracker_options, skip_first=skip_first,
                            progress=progress, on_failure=on_failure, on_resume=on_resume)

@@ -30,7 +30,7 @@ DEFAULT_CHUNK_SIZE = 1_000_000
 class EventFormat:
     name: str
     reader: str  # "module:function", imported on first use to keep `siamevent --help` fast
-    chunk_reader: str | None = None  # None: the whole file is decoded, then sliced
+    chunk_reader: str  # "module:function" yielding chunks, memory bounded by the chunk size
     text: bool = False
     #: the file states its event count (HDF5 shapes, NumPy arrays, text lines), so 0 events
     #: is what it holds. Camera formats are streams of records: a non-empty one that decodes
@@ -61,10 +61,12 @@ FORMATS = {
     ".hdf5": EventFormat(
         "HDF5", "siamevent.events.hdf5:read_hdf5", "siamevent.events.hdf5:iter_hdf5_chunks", stores_count=True
     ),
-    ".txt": EventFormat("text", f"{_F}.text:read_text", text=True, stores_count=True),
-    ".csv": EventFormat("text", f"{_F}.text:read_text", text=True, stores_count=True),
-    ".npz": EventFormat("NumPy archive", f"{_F}.numpy_io:read_npz", stores_count=True),
-    ".npy": EventFormat("NumPy array", f"{_F}.numpy_io:read_npy", stores_count=True),
+    ".txt": EventFormat("text", f"{_F}.text:read_text", f"{_F}.text:iter_text_chunks", text=True, stores_count=True),
+    ".csv": EventFormat("text", f"{_F}.text:read_text", f"{_F}.text:iter_text_chunks", text=True, stores_count=True),
+    ".npz": EventFormat("NumPy archive", f"{_F}.numpy_io:read_npz", f"{_F}.numpy_io:iter_npz_chunks",
+                        stores_count=True),
+    ".npy": EventFormat("NumPy array", f"{_F}.numpy_io:read_npy", f"{_F}.numpy_io:iter_npy_chunks",
+                        stores_count=True),
 }
 WRITERS = {
     ".h5": "siamevent.events.hdf5:write_hdf5",
@@ -144,17 +146,14 @@ def iter_event_chunks(
 ) -> Iterator[EventStream]:
     """Yield consecutive streams of at most ``chunk_size`` events (a few more for EVT 3.0).
 
-    HDF5, AEDAT 4, AEDAT 2.0, Prophesee RAW/DAT and Event Stream files are decoded
-    incrementally; text and NumPy files are decoded whole, then sliced. Concatenated,
+    Every format is decoded incrementally (text and NumPy files without a sensor size
+    take one extra pass for their largest coordinates). Concatenated,
     the chunks equal :func:`read_events` of the same file.
     """
     if int(chunk_size) <= 0:
         raise EventFormatError(path, f"chunk_size must be positive, got {chunk_size}")
     path, fmt, extra = _prepare(path, columns, t_unit)
-    if fmt.chunk_reader is None:
-        chunks = fmt.load("reader")(path, width=width, height=height, **extra).iter_windows_by_count(int(chunk_size))
-    else:
-        chunks = fmt.load("chunk_reader")(path, int(chunk_size), width=width, height=height)
+    chunks = fmt.load("chunk_reader")(path, int(chunk_size), width=width, height=height, **extra)
     last_t = None
     total = 0
     for index, chunk in enumerate(chunks):

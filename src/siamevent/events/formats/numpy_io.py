@@ -7,9 +7,19 @@ Accepted layouts:
 * ``.npz`` with arrays ``x, y, t, p`` (what :func:`write_npz` writes) plus optional
   scalars ``width``, ``height`` or a ``sensor_size`` array ``(W, H[, 2])``;
 * ``.npz`` holding one structured array (under any name) with those fields.
+
+:func:`iter_npy_chunks` and :func:`iter_npz_chunks` read ``chunk_size`` records at a
+time from the file (or from the archive members' decompressing streams), so memory
+stays bounded whatever the array's size. Without a sensor size (a ``.npy``, or an
+archive without ``width``/``height``) they first pass over the coordinates once for
+their maxima, as the whole-file read does.
 """
 
 from __future__ import annotations
+
+import zipfile
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
 
 import numpy as np
 
@@ -109,3 +119,161 @@ def write_npz(stream: EventStream, path) -> None:
                 width=np.int64(stream.width),
                 height=np.int64(stream.height),
             )
+
+
+# ------------------------------------------------------------------ chunked reading
+@contextmanager
+def _decoding(path, kind: str):
+    """Turn whatever numpy, zipfile or zlib raise on damaged data into one EventFormatError."""
+    try:
+        yield
+    except SiamEventError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - every decode failure is the file's
+        raise EventFormatError(
+            path, f"cannot read {kind} ({type(exc).__name__}: {short_reason(exc)}); the file is truncated or damaged"
+        ) from exc
+
+
+def _array_header(path, handle, kind: str) -> tuple[int, np.dtype]:
+    """``(count, dtype)`` of the array whose ``.npy`` header starts at ``handle``'s position."""
+    version = np.lib.format.read_magic(handle)
+    header_readers = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+    if version not in header_readers:
+        raise EventFormatError(path, f"{kind} has format version {version[0]}.{version[1]}; versions 1.0 and 2.0 are read")
+    shape, _, dtype = header_readers[version](handle)
+    if dtype.hasobject:
+        raise EventFormatError(path, f"{kind} holds Python objects ({dtype}); only plain numeric arrays are read")
+    return int(np.prod(shape, dtype=np.int64)), dtype
+
+
+class _RecordReader:
+    """``count`` records of ``dtype`` read from a binary stream, at most ``n`` at a time."""
+
+    def __init__(self, path, handle, kind: str):
+        self.path, self.handle, self.kind = path, handle, kind
+        self.count, self.dtype = _array_header(path, handle, kind)
+        self.left = self.count
+
+    def read(self, n: int) -> np.ndarray:
+        n = min(n, self.left)
+        data = self.handle.read(n * self.dtype.itemsize)
+        if len(data) != n * self.dtype.itemsize:
+            raise EventFormatError(
+                self.path, f"{self.kind} ends after {self.count - self.left + len(data) // self.dtype.itemsize:,} "
+                f"of the {self.count:,} records its header declares; the file is truncated"
+            )
+        self.left -= n
+        return np.frombuffer(data, dtype=self.dtype)
+
+
+def _fields_of(path, dtype: np.dtype) -> None:
+    names = dtype.names or ()
+    if not names:
+        raise EventFormatError(
+            path, f"holds a plain {dtype} array; expected a structured array with x, y, t, p fields"
+        )
+    missing = [f for f in FIELDS if f not in names]
+    if missing:
+        raise EventFormatError(path, f"structured array has fields {list(names)} but lacks {missing}; it needs x, y, t, p")
+
+
+def _sensor_size(chunks: Iterator[dict]) -> tuple[int, int]:
+    width = height = 0
+    for fields in chunks:
+        if len(fields["x"]):
+            width = max(width, int(fields["x"].max()) + 1)
+            height = max(height, int(fields["y"].max()) + 1)
+    return width, height
+
+
+def _npy_fields(path, chunk_size: int) -> Iterator[dict]:
+    with open(path, "rb") as handle, _decoding(path, ".npy"):
+        reader = _RecordReader(path, handle, ".npy")
+        _fields_of(path, reader.dtype)
+        while reader.left:
+            records = reader.read(chunk_size)
+            yield {f: records[f] for f in FIELDS}
+
+
+def iter_npy_chunks(path, chunk_size: int, *, width=None, height=None) -> Iterator[EventStream]:
+    require_magic(path, NPY_MAGIC, ".npy")
+    if width is None or height is None:
+        file_width, file_height = _sensor_size(_npy_fields(path, chunk_size))
+        width = file_width if width is None else width
+        height = file_height if height is None else height
+    yield from _streams(path, _npy_fields(path, chunk_size), width, height)
+
+
+def _streams(path, chunks: Iterator[dict], width, height) -> Iterator[EventStream]:
+    empty = True
+    for fields in chunks:
+        empty = False
+        yield EventStream.from_arrays(*(fields[f] for f in FIELDS), width=width, height=height, source=path)
+    if empty:
+        yield EventStream.empty(width or 0, height or 0)
+
+
+def _member(archive: zipfile.ZipFile, name: str) -> str | None:
+    for candidate in (name + ".npy", name):
+        if candidate in archive.namelist():
+            return candidate
+    return None
+
+
+def _archive_layout(path, archive: zipfile.ZipFile) -> tuple[list[str] | str, int | None, int | None]:
+    """The members holding x, y, t, p (or the one structured member), and the declared sensor size."""
+    with np.load(path, allow_pickle=False) as whole:
+        files = set(whole.files)
+        if "sensor_size" in files:
+            size = whole["sensor_size"].reshape(-1)
+            width, height = int(size[0]), int(size[1])
+        else:
+            width, height = _scalar(path, whole, "width"), _scalar(path, whole, "height")
+    if set(FIELDS) <= files:
+        return [_member(archive, f) for f in FIELDS], width, height
+    structured = []
+    for name in sorted(files):
+        with archive.open(_member(archive, name)) as handle:
+            if _array_header(path, handle, ".npz member")[1].names:
+                structured.append(name)
+    if len(structured) == 1:
+        return _member(archive, structured[0]), width, height
+    raise EventFormatError(
+        path,
+        f"archive holds {sorted(files)}; expected arrays x, y, t, p (and width, height) or one structured array",
+    )
+
+
+def _npz_fields(path, members, chunk_size: int) -> Iterator[dict]:
+    with ExitStack() as stack, _decoding(path, ".npz member"):
+        archive = stack.enter_context(zipfile.ZipFile(path))
+        if isinstance(members, str):
+            reader = _RecordReader(path, stack.enter_context(archive.open(members)), f".npz member {members}")
+            _fields_of(path, reader.dtype)
+            while reader.left:
+                records = reader.read(chunk_size)
+                yield {f: records[f] for f in FIELDS}
+            return
+        readers = [_RecordReader(path, stack.enter_context(archive.open(m)), f".npz member {m}") for m in members]
+        counts = {r.count for r in readers}
+        if len(counts) != 1:
+            raise EventFormatError(path, f"arrays x, y, t, p have different lengths {[r.count for r in readers]}")
+        while readers[0].left:
+            yield dict(zip(FIELDS, (r.read(chunk_size) for r in readers)))
+        for reader in readers:  # reading a member to its end checks its CRC
+            if reader.handle.read(1):
+                raise EventFormatError(path, f"{reader.kind} holds more bytes than its header declares")
+
+
+def iter_npz_chunks(path, chunk_size: int, *, width=None, height=None) -> Iterator[EventStream]:
+    require_magic(path, NPZ_MAGIC, ".npz (zip)")
+    with _decoding(path, ".npz"), zipfile.ZipFile(path) as archive:
+        members, file_width, file_height = _archive_layout(path, archive)
+    width = file_width if width is None else width
+    height = file_height if height is None else height
+    if width is None or height is None:
+        found_width, found_height = _sensor_size(_npz_fields(path, members, chunk_size))
+        width = found_width if width is None else width
+        height = found_height if height is None else height
+    yield from _streams(path, _npz_fields(path, members, chunk_size), width, height)

@@ -8,15 +8,18 @@
   (the writer here does), and a first line of column names (``t,x,y,p``,
   ``timestamp``, ``polarity``...) sets ``columns`` when the caller did not.
 * A last line cut short (no final newline, too few values) is dropped with a warning.
+* :func:`iter_text_chunks` streams the file: a first pass reads the header comments and
+  counts the lines, then blocks of lines are parsed as they are read.
 
 Seconds are parsed as float64, which is exact to the µs for times below 2**51 µs (71 years).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import re
-from pathlib import Path
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -33,6 +36,8 @@ COLUMN_ALIASES = {
     "ts": "t", "time": "t", "timestamp": "t", "timestamps": "t",
     "pol": "p", "polarity": "p", "on": "p",
 }
+#: data lines parsed per numpy.loadtxt call: bounds the parser's memory, not the result's
+TEXT_BLOCK_LINES = 1_000_000
 HEADER_KEY = re.compile(r"\b(width|height|columns|t_unit|num_events)\s*[=:]\s*([\w,]+)")
 
 
@@ -93,62 +98,115 @@ def _declared_size(path, declared: dict[str, str], key: str) -> int | None:
     return int(declared[key])
 
 
-def read_text(
-    path, *, columns=None, t_unit=None, width=None, height=None, sort=False
-) -> EventStream:
+@dataclass(frozen=True)
+class _TextLayout:
+    """What a first pass over a text file finds: its layout, and the data lines to parse."""
+
+    delimiter: str | None
+    names: tuple[str, ...]
+    unit: str
+    width: int | None
+    height: int | None
+    #: line number of the first line of column names, skipped as data
+    names_line: int | None
+    #: line number of a last data line cut short, dropped with a warning
+    dropped_line: int | None
+
+
+def _lines(path) -> Iterator[tuple[int, str]]:
+    """``(line number, stripped line)`` of every non-blank line, read as a stream."""
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        with open(path, encoding="utf-8", newline=None) as handle:
+            for lineno, line in enumerate(handle, 1):
+                stripped = line.strip()
+                if stripped:
+                    yield lineno, stripped
     except UnicodeDecodeError as exc:
-        raise EventFormatError(path, f"not a text file (byte {exc.start} is not UTF-8); check the extension") from exc
+        raise EventFormatError(path, f"not a text file (a byte near {exc.start} of a block is not UTF-8); "
+                                     "check the extension") from exc
+
+
+def _tail(path, size: int = 4096) -> bytes:
+    with open(path, "rb") as handle:
+        handle.seek(0, 2)
+        handle.seek(max(handle.tell() - size, 0))
+        return handle.read()
+
+
+def _scan(path, columns, t_unit, width, height) -> _TextLayout:
+    """One pass over the file: header comments, delimiter, column names, the cut last line, the count."""
     declared: dict[str, str] = {}
-    data_lines: list[tuple[int, str]] = []
-    for lineno, line in enumerate(text.splitlines(), 1):
-        stripped = line.strip()
-        if not stripped:
-            continue
+    first = last = None
+    count = 0
+    for lineno, stripped in _lines(path):
         if stripped.startswith("#"):
             declared.update((k, v) for k, v in HEADER_KEY.findall(stripped) if k not in declared)
             continue
-        data_lines.append((lineno, stripped))
+        if first is None:
+            first = (lineno, stripped)
+        last = (lineno, stripped)
+        count += 1
 
-    delimiter = "," if data_lines and "," in data_lines[0][1] else None
-    if data_lines:
-        first_tokens = [tok.strip() for tok in (data_lines[0][1].split(delimiter) if delimiter else data_lines[0][1].split())]
+    delimiter = "," if first is not None and "," in first[1] else None
+    names_line = None
+    if first is not None:
+        first_tokens = [tok.strip() for tok in (first[1].split(delimiter) if delimiter else first[1].split())]
         if not any(_is_number(tok) for tok in first_tokens):
             if columns is None:
                 columns = first_tokens
-            data_lines = data_lines[1:]
+            names_line = first[0]
+            count -= 1
     names = parse_columns(columns or declared.get("columns") or DEFAULT_COLUMNS, source=path)
     unit = check_time_unit(t_unit or declared.get("t_unit") or DEFAULT_TIME_UNIT, source=path)
     width = _declared_size(path, declared, "width") if width is None else width
     height = _declared_size(path, declared, "height") if height is None else height
 
-    last_line = text.rstrip("\n").rsplit("\n", 1)[-1].strip()
-    if text and not text.endswith("\n") and last_line.startswith("#"):
+    tail = _tail(path)
+    ends_with_newline = tail.endswith((b"\n", b"\r"))
+    last_line = tail.rstrip(b"\r\n").rsplit(b"\n", 1)[-1].strip()
+    if tail and not ends_with_newline and last_line.startswith(b"#"):
         # our writer ends every line, its header too: a comment cut short is a cut file
         warn_truncated(path, "the file ends inside a comment line")
-    if data_lines and not text.endswith("\n"):
-        last_lineno, last = data_lines[-1]
-        count = len(last.split(delimiter) if delimiter else last.split())
-        if count < len(names):
-            warn_truncated(path, f"last line {last_lineno} has {count} of {len(names)} values")
-            data_lines = data_lines[:-1]
+    dropped_line = None
+    if count and not ends_with_newline and last[0] != names_line:
+        values = len(last[1].split(delimiter) if delimiter else last[1].split())
+        if values < len(names):
+            warn_truncated(path, f"last line {last[0]} has {values} of {len(names)} values")
+            dropped_line = last[0]
+            count -= 1
     declared_count = _declared_size(path, declared, "num_events")
-    if declared_count is not None and len(data_lines) != declared_count:
+    if declared_count is not None and count != declared_count:
         # Our writer states the count, so a file cut at a line boundary (which leaves
         # only whole lines, even none) is noticed too.
-        if len(data_lines) > declared_count:
+        if count > declared_count:
             raise EventFormatError(
-                path, f"holds {len(data_lines):,} event lines but its header declares num_events={declared_count:,}"
+                path, f"holds {count:,} event lines but its header declares num_events={declared_count:,}"
             )
-        warn_truncated(path, f"holds {len(data_lines):,} of the {declared_count:,} events its header declares")
-    if not data_lines:
-        return EventStream.empty(width or 0, height or 0)
+        warn_truncated(path, f"holds {count:,} of the {declared_count:,} events its header declares")
+    return _TextLayout(delimiter, names, unit, width, height, names_line, dropped_line)
 
+
+def _data_blocks(path, layout: _TextLayout, size: int) -> Iterator[list[tuple[int, str]]]:
+    """The data lines in blocks of at most ``size``."""
+    block: list[tuple[int, str]] = []
+    for lineno, stripped in _lines(path):
+        if stripped.startswith("#") or lineno in (layout.names_line, layout.dropped_line):
+            continue
+        block.append((lineno, stripped))
+        if len(block) == size:
+            yield block
+            block = []
+    if block:
+        yield block
+
+
+def _parse_block(path, data_lines: list[tuple[int, str]], layout: _TextLayout) -> dict[str, np.ndarray]:
+    """The ``x, y, t, p`` fields (t in µs) of a block of data lines."""
+    names = layout.names
     try:
-        table = np.loadtxt([line for _, line in data_lines], delimiter=delimiter, ndmin=2, dtype=np.float64)
+        table = np.loadtxt([line for _, line in data_lines], delimiter=layout.delimiter, ndmin=2, dtype=np.float64)
     except ValueError as exc:
-        raise EventFormatError(path, _first_bad_line(data_lines, delimiter, len(names))) from exc
+        raise EventFormatError(path, _first_bad_line(data_lines, layout.delimiter, len(names))) from exc
     if table.shape[1] != len(names):
         raise EventFormatError(
             path,
@@ -162,16 +220,52 @@ def read_text(
             path, f"line {data_lines[row][0]}: non-finite value {table[row, col]} in column '{names[col]}'"
         )
     fields = {name: table[:, i] for i, name in enumerate(names) if name != "_"}
-    fields["t"] = np.rint(fields["t"] * TIME_UNIT_SCALE_TO_US[unit])
+    fields["t"] = np.rint(fields["t"] * TIME_UNIT_SCALE_TO_US[layout.unit])
     overflow = np.abs(fields["t"]) >= 2.0**63
     if overflow.any():
         row = int(np.flatnonzero(overflow)[0])
         raise EventFormatError(
             path,
-            f"line {data_lines[row][0]}: time {table[row, names.index('t')]:g} {unit} is beyond the int64 "
+            f"line {data_lines[row][0]}: time {table[row, names.index('t')]:g} {layout.unit} is beyond the int64 "
             "microsecond range (+-292,000 years); check the time column and --t-unit",
         )
-    return EventStream.from_arrays(**fields, width=width, height=height, sort=sort, source=path)
+    return fields
+
+
+def read_text(
+    path, *, columns=None, t_unit=None, width=None, height=None, sort=False
+) -> EventStream:
+    layout = _scan(path, columns, t_unit, width, height)
+    blocks = [_parse_block(path, block, layout) for block in _data_blocks(path, layout, TEXT_BLOCK_LINES)]
+    if not blocks:
+        return EventStream.empty(layout.width or 0, layout.height or 0)
+    fields = {name: np.concatenate([b[name] for b in blocks]) for name in ("x", "y", "t", "p")}
+    return EventStream.from_arrays(**fields, width=layout.width, height=layout.height, sort=sort, source=path)
+
+
+def iter_text_chunks(path, chunk_size: int, *, columns=None, t_unit=None, width=None,
+                     height=None) -> Iterator[EventStream]:
+    """Chunks of ``chunk_size`` events, parsed block by block from the file as a stream.
+
+    Without a declared sensor size the file is parsed once more first, for its largest
+    coordinates, so every chunk carries the size the whole-file read gives.
+    """
+    layout = _scan(path, columns, t_unit, width, height)
+    if layout.width is None or layout.height is None:
+        found_width = found_height = 0
+        for block in _data_blocks(path, layout, chunk_size):
+            fields = _parse_block(path, block, layout)
+            found_width = max(found_width, int(fields["x"].max()) + 1)
+            found_height = max(found_height, int(fields["y"].max()) + 1)
+        layout = dataclasses.replace(layout, width=layout.width if layout.width is not None else found_width,
+                                     height=layout.height if layout.height is not None else found_height)
+    empty = True
+    for block in _data_blocks(path, layout, chunk_size):
+        empty = False
+        yield EventStream.from_arrays(**_parse_block(path, block, layout), width=layout.width,
+                                      height=layout.height, source=path)
+    if empty:
+        yield EventStream.empty(layout.width or 0, layout.height or 0)
 
 
 def _format_time(t_us: int, unit: str) -> str:
