@@ -137,6 +137,46 @@ def test_init_backbone_transfers_a_frames_network_into_an_event_network(split_di
             assert torch.equal(tensor, source[name]), name
 
 
+def test_a_frames_template_branch_is_trained_frozen_and_tracks_from_the_first_frame(split_dir, tmp_path):
+    """template_input='frames': the template is the frame crop through the frames network's own
+    backbone (copied whole, kept frozen, BatchNorm included); the search branch learns on events."""
+    from siamevent.data.sequence import Sequence
+    from siamevent.errors import TrackingError
+    from siamevent.tracking.config import tracker_preset
+    from siamevent.tracking.siamevent_tracker import SiamEventTracker
+    from siamevent.training.trainer import _load_backbone, train
+
+    frames_config = tiny_config(split_dir).replace(model=ModelConfig(
+        representation="frames", exemplar_size=95, instance_size=127, width_mult=0.25))
+    torch.manual_seed(4)
+    frames_net = SiamEventNet(frames_config.model)
+    frames_path = save_checkpoint(tmp_path / "frames.pt", frames_net, frames_config)
+    config = tiny_config(split_dir, epochs=1, epoch_size=8, data_split="train", init_backbone=str(frames_path),
+                         pairs={"edge_init": False, "search_window_gt_interval": True, "max_gap_us": 200_000,
+                                "min_events": 5})
+    config = config.replace(model={**config.model.to_dict(), "template_input": "frames"})
+    fresh_net = SiamEventNet(config.model)
+    assert _load_backbone(fresh_net, str(frames_path)) == []
+    pair = PairSampler(config).pair(0, 0)
+    assert pair.template.shape == (3, 95, 95) and len(pair.search) >= 5  # an image crop, search events
+    train(config, tmp_path / "run", progress=False)
+    net, saved = load_model(tmp_path / "run" / "model.pt")
+    assert saved.model.template_input == "frames"
+    for name, tensor in frames_net.backbone.state_dict().items():
+        assert torch.equal(net.template_backbone.state_dict()[name], tensor), name  # frozen
+    assert not torch.equal(net.backbone.conv1[0].weight, frames_net.backbone.conv1[0].weight.mean(1, keepdim=True)
+                           .expand_as(net.backbone.conv1[0].weight) * 3 / 2)  # the search branch learned
+
+    tracker = SiamEventTracker(net, saved.model, tracker_preset("fast"))
+    sequence = Sequence(split_dir / "seq2")
+    result = tracker.track_sequence(sequence)
+    assert result.info["template"] == "frame" and np.isfinite(result.boxes).all()
+    with pytest.raises(TrackingError, match="first frame"):
+        tracker.init(sequence.events(), sequence.init_box, int(sequence.timestamps_us[0]))
+    with pytest.raises(ConfigError, match="template_input"):
+        ModelConfig(representation="frames", template_input="frames")
+
+
 def test_validation_logs_its_score_and_keeps_the_best_weights(split_dir, tmp_path):
     from siamevent.training.trainer import train
 

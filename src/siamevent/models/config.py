@@ -19,6 +19,11 @@ Representation = Literal["est", "count1", "count2", "voxel2", "frames"]
 #: absolute value of its non-zero pixels, so a crop's scale no longer depends on how
 #: many events its window held
 InputNorm = Literal["none", "log", "mean"]
+#: what the template branch sees: "events" (the paper: the template's events or its edge
+#: initialisation, through the shared backbone), or "frames": the first frame's crop through
+#: a frames backbone of its own (``SiamEventNet.template_backbone``), a SiamFC frames network's,
+#: so the search events are matched against what that network knows of the target
+TemplateInput = Literal["events", "frames"]
 
 #: AlexNet's total stride: one response cell is 8 crop pixels.
 TOTAL_STRIDE = 8
@@ -62,6 +67,7 @@ class ModelConfig(StrictConfig):
     #: learn the response scale and bias (SiamFC's original "adjust" layer) or keep them fixed
     head_learnable: bool = True
     input_norm: InputNorm = "none"
+    template_input: TemplateInput = "events"
 
     def __post_init__(self) -> None:
         _check_crop_sizes(self.exemplar_size, self.instance_size)
@@ -71,6 +77,9 @@ class ModelConfig(StrictConfig):
             raise ConfigError(f"ModelConfig.width_mult={self.width_mult} must lie in (0, 4]")
         if self.input_norm != "none" and self.representation == "frames":
             raise ConfigError("ModelConfig.input_norm applies to event crops; use 'none' with representation='frames'")
+        if self.template_input == "frames" and self.representation == "frames":
+            raise ConfigError("ModelConfig.template_input='frames' is for event networks; a frames network's "
+                              "template is a frame already")
         if self.head_scale <= 0:
             raise ConfigError(f"ModelConfig.head_scale={self.head_scale} must be positive")
 

@@ -2,6 +2,8 @@
 
 With ``representation="frames"`` there is no event embedding and the backbone
 takes 3-channel images: the SiamFC-on-frames baseline, trained by the same pipeline.
+With ``template_input="frames"`` the template branch is a frames backbone of its own
+and only the search branch embeds events.
 """
 
 from __future__ import annotations
@@ -50,6 +52,8 @@ class SiamEventNet(nn.Module):
             in_channels = int(self.representation.num_channels)
         self.in_channels = in_channels
         self.backbone = AlexNetBN(in_channels, width_mult=self.config.width_mult)
+        self.template_backbone = (AlexNetBN(FRAME_CHANNELS, width_mult=self.config.width_mult)
+                                  if self.config.template_input == "frames" else None)
         self.head = XCorrHead(self.config.head_scale, learnable=self.config.head_learnable)
 
     @property
@@ -64,12 +68,26 @@ class SiamEventNet(nn.Module):
             )
         return self.backbone(normalize_crops(x, self.config.input_norm))
 
+    @property
+    def template_channels(self) -> int:
+        """Channels of the template crops: the frames' 3 with a frames template, else the search's."""
+        return FRAME_CHANNELS if self.template_backbone is not None else self.in_channels
+
+    def template_features(self, z: torch.Tensor) -> torch.Tensor:
+        """Features of template crops: image crops through ``template_backbone`` with a frames
+        template (``ModelConfig.template_input``), otherwise :meth:`features`."""
+        if self.template_backbone is None:
+            return self.features(z)
+        if z.ndim != 4 or z.shape[1] != FRAME_CHANNELS:
+            raise ValueError(f"expected template image crops of shape (B, 3, S, S), got {tuple(z.shape)}")
+        return self.template_backbone(z)
+
     def correlate(self, zf: torch.Tensor, xf: torch.Tensor) -> torch.Tensor:
         """Response ``(B, 1, R, R)`` of template features against search features."""
         return self.head(zf, xf)
 
     def forward(self, z: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        return self.correlate(self.features(z), self.features(x))
+        return self.correlate(self.template_features(z), self.features(x))
 
     def embed(self, events: Sequence[torch.Tensor], height: int, width: int,
               windows: torch.Tensor | None = None) -> torch.Tensor:

@@ -42,7 +42,7 @@ def _graphs(net):
             self.net = net
 
         def forward(self, z):
-            return self.net.features(z)
+            return self.net.template_features(z)
 
     class SearchBranch(torch.nn.Module):
         def __init__(self):
@@ -61,7 +61,7 @@ def export_branches(net, model_config) -> tuple[bytes, bytes]:
 
     template_branch, search_branch = _graphs(net.eval())
     channels = int(net.in_channels)
-    z = torch.zeros(1, channels, model_config.exemplar_size, model_config.exemplar_size)
+    z = torch.zeros(1, int(net.template_channels), model_config.exemplar_size, model_config.exemplar_size)
     # Trace the search graph with 2 crops: the head's shared-template branch
     # (template batch 1, search batch > 1) is then the one recorded, and it is
     # valid for any number of scales.

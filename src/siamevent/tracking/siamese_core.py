@@ -19,7 +19,8 @@ the search region may be rectangular (SiamEvent resizes the (h/2 + 3w/2) x
 
 Branches: any object with ``template(z) -> state`` and ``responses(state, x) ->
 (S, R, R) float32 ndarray`` works; a torch network exposing ``features`` and
-``correlate`` (``siamevent.models.SiamEventNet``) is wrapped in
+``correlate`` (``siamevent.models.SiamEventNet``, whose ``template_features`` embeds the
+template) is wrapped in
 :class:`TorchBranches` automatically, and
 :class:`siamevent.tracking.onnx_backend.OnnxBranches` runs exported graphs.
 """
@@ -47,7 +48,7 @@ class TorchBranches:
 
     def template(self, z: np.ndarray):
         with self._torch.inference_mode():
-            return self.net.features(self._torch.from_numpy(np.ascontiguousarray(z, dtype=np.float32)))
+            return self.net.template_features(self._torch.from_numpy(np.ascontiguousarray(z, dtype=np.float32)))
 
     def responses(self, template_features, x: np.ndarray) -> np.ndarray:
         torch = self._torch

@@ -76,6 +76,7 @@ class SiamEventTracker(EventTracker):
             branches = OnnxBranches.from_network(self.net, model_config, self.config.num_threads)
         self.embedder = FastEmbedder.from_module(self.net.representation)
         self.num_channels = int(self.net.representation.num_channels)
+        self.frames_template = getattr(model_config, "template_input", "events") == "frames"
         self.exemplar_size = int(model_config.exemplar_size)
         self.instance_size = int(model_config.instance_size)
         self.locator = SiameseLocator(
@@ -144,25 +145,46 @@ class SiamEventTracker(EventTracker):
         defaults to ``(t_us - template_window_us, t_us)``, the window
         :meth:`init_events` selects.
         """
-        x, y, w, h = check_box(box, "init box")
-        self._sensor = (int(events.width), int(events.height))
-        if self._sensor[0] <= 0 or self._sensor[1] <= 0:
+        if self.frames_template:
             raise TrackingError(
-                f"the event stream has no sensor size ({events.width}x{events.height}); "
-                "pass width/height when reading the events"
+                "these weights take their template from the first frame (model template_input='frames'); "
+                "track a sequence directory that has frames/, or use weights with an event template"
             )
-        cx, cy, w, h = clamp_state(x + w / 2.0, y + h / 2.0, w, h, self._sensor,
-                                   self.config.min_target_size)
+        cx, cy, w, h = self._start(box, events.width, events.height, t_us)
         t0, t1 = time_window if time_window is not None else (
             int(t_us) - self.config.template_window_us, int(t_us))
         rw, rh = target_region_size(w, h)
         template = self.embed_regions(events, (cx, cy), [(rw, rh)], self.exemplar_size, int(t0), int(t1))
         self.locator.set_template(template)
+
+    def init_frame(self, frame: np.ndarray, box, t_us: int) -> None:
+        """Take the template from the ``frame`` crop around ``box`` (weights with a frames template)."""
+        from siamevent.crops import crop_image
+
+        if not self.frames_template:
+            raise TrackingError("these weights take an event template; call init() with the template's events")
+        height, width = frame.shape[:2]
+        cx, cy, w, h = self._start(box, width, height, t_us)
+        crop = crop_image(frame, cx, cy, *target_region_size(w, h), self.exemplar_size)
+        self.locator.set_template(np.ascontiguousarray(np.moveaxis(crop, -1, 0), dtype=np.float32))
+
+    def _start(self, box, width, height, t_us: int) -> tuple[float, float, float, float]:
+        """Reset the state to the (clipped) ``box`` at ``t_us`` on a ``width`` x ``height`` sensor."""
+        x, y, w, h = check_box(box, "init box")
+        self._sensor = (int(width), int(height))
+        if self._sensor[0] <= 0 or self._sensor[1] <= 0:
+            raise TrackingError(
+                f"the event stream has no sensor size ({width}x{height}); "
+                "pass width/height when reading the events"
+            )
+        cx, cy, w, h = clamp_state(x + w / 2.0, y + h / 2.0, w, h, self._sensor,
+                                   self.config.min_target_size)
         self._center, self._size = (cx, cy), (w, h)
         self._t_last = int(t_us)
         self.num_updates = 0
         self.num_skipped = 0
         self.num_held = 0
+        return cx, cy, w, h
 
     def update(self, events: EventStream, t_us: int) -> tuple[float, float, float, float]:
         if self._t_last is None:
@@ -252,7 +274,17 @@ class SiamEventTracker(EventTracker):
         yield from self.follow(stream, ts)
 
     def init_sequence(self, sequence, stream: EventStream, box, t_us: int) -> str:
-        """The paper's target edge initialisation when enabled and the sequence has the frame."""
+        """The first frame's crop with a frames template; else the paper's target edge
+        initialisation when enabled and the sequence has the frame; else the events before ``t_us``."""
+        if self.frames_template:
+            frame = self.sequence_frame(sequence, t_us)
+            if frame is None:
+                raise TrackingError(
+                    f"{sequence.path}: has no frame at the init time {t_us} us, and these weights take their "
+                    "template from the first frame (model template_input='frames')"
+                )
+            self.init_frame(frame, box, t_us)
+            return "frame"
         if self.config.edge_init:
             events, window = self.edge_init_template(sequence, box, t_us)
             if events is not None:
@@ -263,23 +295,31 @@ class SiamEventTracker(EventTracker):
     def edge_init_template(self, sequence, box, t_us: int):
         """``(events, window)`` of the target edge initialisation of the sequence's frame at ``t_us``,
         or ``(None, None)`` when the sequence has no frame at that time."""
-        import cv2
-
         from siamevent.simulator.edge_init import target_edge_events
 
-        rows = np.flatnonzero(sequence.timestamps_us == t_us)
-        if not sequence.has_frames or len(rows) == 0:
-            return None, None
-        path = sequence.frame_paths()[int(rows[0])]
-        frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        frame = self.sequence_frame(sequence, t_us)
         if frame is None:
-            raise TrackingError(f"{path}: unreadable image; edge initialisation needs the first frame")
+            return None, None
         # The sweep spans the template window, as in the training pairs
         # (siamevent.training.pairs), so template times normalise the same way.
         span = self.config.template_window_us
         events = target_edge_events(frame, box, t_us=t_us, duration_us=span,
                                     min_shift_px=self.config.edge_init_min_shift_px)
         return events, (t_us - span, t_us)
+
+    @staticmethod
+    def sequence_frame(sequence, t_us: int) -> np.ndarray | None:
+        """The sequence's BGR frame at GT time ``t_us``, or None when it has none there."""
+        import cv2
+
+        rows = np.flatnonzero(sequence.timestamps_us == t_us)
+        if not sequence.has_frames or len(rows) == 0:
+            return None
+        path = sequence.frame_paths()[int(rows[0])]
+        frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if frame is None:
+            raise TrackingError(f"{path}: unreadable image; the tracker's template needs the first frame")
+        return frame
 
     def track_sequence(self, sequence, init_box=None, timestamps_us=None) -> TrackResult:
         ts = sequence.timestamps_us if timestamps_us is None else check_timestamps(timestamps_us)

@@ -166,6 +166,9 @@ class TrainConfig(StrictConfig):
     distill_weight: float = 1.0
     #: start from the weights of this checkpoint (fine-tuning); its model config must match
     init_weights: str | None = None
+    #: with a frames template (``model.template_input="frames"``) also train its backbone;
+    #: by default it stays the frames network ``init_backbone`` gave it, BatchNorm included
+    train_template_backbone: bool = False
     scene: SceneSettings = dataclasses.field(default_factory=SceneSettings)
     pairs: PairConfig = dataclasses.field(default_factory=PairConfig)
     checkpoint_every_steps: int = 200

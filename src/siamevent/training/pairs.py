@@ -93,9 +93,9 @@ class _FrameFiles:
 
 
 def uses_frames(config: ExperimentConfig) -> bool:
-    """Whether pairs read frames: for edge initialisation, a frames network, or distillation."""
+    """Whether pairs read frames: for edge initialisation, a frames network or template, or distillation."""
     return (config.train.pairs.edge_init or config.model.representation == "frames"
-            or config.train.distill_from is not None)
+            or config.model.template_input == "frames" or config.train.distill_from is not None)
 
 
 def derive_seed(*words: int) -> int:
@@ -200,8 +200,10 @@ class PairSampler:
         self.source = source if source is not None else make_source(config)
         self._edge_cache: OrderedDict[tuple[str, int], EventStream] = OrderedDict()
         self.distill = config.train.distill_from is not None and config.model.representation != "frames"
+        #: the template is the frame's crop (ModelConfig.template_input), the search events
+        self.frames_template = config.model.template_input == "frames"
         self.precompute_edges = (self.pairs.precompute_edge_init and self.pairs.edge_init
-                                 and config.model.representation != "frames")
+                                 and config.model.representation != "frames" and not self.frames_template)
         self._warmed: set[str] = set()
 
     def pair(self, epoch: int, index: int) -> TrainingPair:
@@ -283,8 +285,10 @@ class PairSampler:
             template = _image_crop(track.frame(template_row), z_region, exemplar)
             search = _image_crop(track.frame(search_row), x_region, instance)
         else:
-            frame = track.frame(template_row) if self.pairs.edge_init else None
-            if frame is not None:
+            frame = track.frame(template_row) if self.pairs.edge_init or self.frames_template else None
+            if self.frames_template:
+                template = _image_crop(frame, z_region, exemplar)
+            elif frame is not None:
                 edges = self._edge_events(track, template_row, frame, t2)
                 template = crop_region_events(edges, *z_region, exemplar)
             else:
@@ -342,9 +346,8 @@ class PairSampler:
         return kept, (max(int(kept.t[0]) - 1, window[0]), window[1])
 
     def _enough_events(self, pair: TrainingPair) -> bool:
-        if self.model.representation == "frames":
-            return True
-        return min(len(pair.template), len(pair.search)) >= self.pairs.min_events
+        regions = [crop for crop in (pair.template, pair.search) if isinstance(crop, RegionEvents)]
+        return all(len(crop) >= self.pairs.min_events for crop in regions)
 
 
 def _image_crop(frame: np.ndarray | None, region, out_size: int) -> np.ndarray:
@@ -378,7 +381,7 @@ def _edge_init_events(frame: np.ndarray, box, t_us: int, duration_us: int, regio
 
 
 def collate_pairs(pairs: list[TrainingPair]) -> dict:
-    """A batch: lists of regions (events) or stacked ``(B, 3, S, S)`` tensors (frames)."""
+    """A batch: per branch, a list of regions (events) or a stacked ``(B, 3, S, S)`` tensor (frames)."""
     import torch
 
     batch = {
@@ -386,12 +389,9 @@ def collate_pairs(pairs: list[TrainingPair]) -> dict:
         "search_windows": [p.search_window for p in pairs],
         "sequences": [p.sequence for p in pairs],
     }
-    if isinstance(pairs[0].template, np.ndarray):
-        batch["template"] = torch.from_numpy(np.stack([p.template for p in pairs]))
-        batch["search"] = torch.from_numpy(np.stack([p.search for p in pairs]))
-    else:
-        batch["template"] = [p.template for p in pairs]
-        batch["search"] = [p.search for p in pairs]
+    for key in ("template", "search"):
+        crops = [getattr(p, key) for p in pairs]
+        batch[key] = torch.from_numpy(np.stack(crops)) if isinstance(crops[0], np.ndarray) else crops
     if pairs[0].template_image is not None:
         batch["template_image"] = torch.from_numpy(np.stack([p.template_image for p in pairs]))
         batch["search_image"] = torch.from_numpy(np.stack([p.search_image for p in pairs]))

@@ -57,31 +57,39 @@ class PairForward(nn.Module):
     responses and the feature distillation loss of the pair's frame crops.
     """
 
-    def __init__(self, net, teacher=None):
+    def __init__(self, net, teacher=None, train_template_backbone: bool = False):
         super().__init__()
         self.net = net
         self.teacher = teacher
         if teacher is not None:
             teacher.requires_grad_(False)
+        self.frozen_template = net.template_backbone is not None and not train_template_backbone
+        if self.frozen_template:
+            net.template_backbone.requires_grad_(False)
 
     def train(self, mode: bool = True):
         super().train(mode)
         if self.teacher is not None:
             self.teacher.eval()  # its BatchNorm statistics stay those it was trained with
+        if self.frozen_template:
+            self.net.template_backbone.eval()  # and so do a frozen frames template branch's
         return self
 
     def forward(self, batch: dict):
         net = self.net
         config = net.config
-        if net.uses_events:
-            z = net.embed_crops(batch["template"], config.exemplar_size, batch["template_windows"])
-            x = net.embed_crops(batch["search"], config.instance_size, batch["search_windows"])
+        device = next(net.parameters()).device
+        if isinstance(batch["template"], torch.Tensor):  # frames, or a frames template
+            z = batch["template"].to(device)
         else:
-            device = next(net.parameters()).device
-            z, x = batch["template"].to(device), batch["search"].to(device)
+            z = net.embed_crops(batch["template"], config.exemplar_size, batch["template_windows"])
+        if isinstance(batch["search"], torch.Tensor):
+            x = batch["search"].to(device)
+        else:
+            x = net.embed_crops(batch["search"], config.instance_size, batch["search_windows"])
         if self.teacher is None:
             return net(z, x)
-        zf, xf = net.features(z), net.features(x)
+        zf, xf = net.template_features(z), net.features(x)
         device = zf.device
         with torch.no_grad():
             teacher_z = self.teacher.features(batch["template_image"].to(device))
@@ -166,6 +174,9 @@ def _load_initial_weights(net: nn.Module, config: ExperimentConfig, path: str) -
     load_weights(net, payload["model"], str(path))
 
 
+TEMPLATE_BACKBONE = "template_backbone."
+
+
 def _load_backbone(net: nn.Module, path: str) -> list[str]:
     """Copy every tensor of checkpoint ``path`` whose name and shape match ``net``'s; conv1 of
     another input width gets the checkpoint's filters averaged over their input channels,
@@ -176,6 +187,14 @@ def _load_backbone(net: nn.Module, path: str) -> list[str]:
     state = net.state_dict()
     kept_fresh = []
     for name, tensor in state.items():
+        if name.startswith(TEMPLATE_BACKBONE) and name not in source:
+            # a frames template branch starts as the frames network's backbone, whole
+            name = "backbone." + name.removeprefix(TEMPLATE_BACKBONE)
+            if name in source and source[name].shape == tensor.shape:
+                state[TEMPLATE_BACKBONE + name.removeprefix("backbone.")] = source[name].clone()
+            else:
+                kept_fresh.append(TEMPLATE_BACKBONE + name.removeprefix("backbone."))
+            continue
         if name in source and source[name].shape == tensor.shape:
             state[name] = source[name].clone()
         elif (name in source and tensor.ndim == 4 and source[name].ndim == 4
@@ -274,7 +293,7 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
             config.save(out_dir / "config.json")
         barrier(context)
 
-        model: nn.Module = PairForward(net, load_teacher(config, context.device))
+        model: nn.Module = PairForward(net, load_teacher(config, context.device), train_cfg.train_template_backbone)
         if context.enabled:
             model = nn.parallel.DistributedDataParallel(
                 model, device_ids=[context.device.index] if context.device.type == "cuda" else None
