@@ -55,6 +55,9 @@ VARIANTS = {
                       "val:max_search_density=0"], "siamfc"),
     "count2-mean-nocap": (["model.representation=count2", "model.input_norm=mean",
                            "train.pairs.max_search_density=0", "val:max_search_density=0"], "siamfc"),
+    # the template is the first frame's crop through the frames network's own (frozen) backbone
+    "count2-mean-frametpl": (["model.representation=count2", "model.input_norm=mean",
+                              "model.template_input=frames"], "siamfc"),
     # the edge initialisation's sweep floored at 2 px, in the pairs and in the validating tracker
     "count2-mean-sweep2": (["model.representation=count2", "model.input_norm=mean",
                             "train.pairs.edge_init_min_shift_px=2", "val:edge_init_min_shift_px=2"], "siamfc"),
