@@ -17,6 +17,11 @@ The init box is the sequence's first GT row, used at the first event; the figure
 
     python benchmarks/bench_live.py [--speeds 1 4] [--every-ms 40] [--threads 1] [--work /tmp/bench_live]
     python benchmarks/bench_live.py --recording REC.aedat4 --init x,y,w,h
+    python benchmarks/bench_live.py --recording SEQ/events.h5 --init x,y,w,h --aedat4
+
+``--aedat4`` first writes a recording of another format to AEDAT 4 in the work folder, as
+the default does: ``siamevent replay`` then sends dv-processing's own stores, which is what
+a DV user replaying a camera file gets, instead of converting events one by one.
 """
 
 from __future__ import annotations
@@ -84,6 +89,7 @@ def main() -> None:
     parser.add_argument("--speeds", nargs="+", type=float, default=[1.0, 4.0])
     parser.add_argument("--every-ms", type=float, default=40.0, help="update interval on the stream clock (default 40)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads for the tracker (default 1)")
+    parser.add_argument("--aedat4", action="store_true", help="write --recording to AEDAT 4 first")
     parser.add_argument("--work", default=None, help="folder for the simulated sequence and the AEDAT 4 file")
     args = parser.parse_args()
 
@@ -112,6 +118,12 @@ def main() -> None:
         stream = read_events(recording)
         init = tuple(float(v) for v in args.init.split(","))
         origin = str(recording)
+        if args.aedat4 and recording.suffix.lower() != ".aedat4":
+            recording = work / f"{Path(args.recording).parent.name or 'recording'}.aedat4"
+            write_aedat4(stream, recording)
+            if not (read_events(recording).events == stream.events).all():
+                raise SystemExit(f"{recording}: does not read back as the recording's events")
+            origin = f"{origin} -> {recording}"
     duration_s = (stream.t_last - stream.t_first) / 1e6
     print(f"recording {origin}: {len(stream)} events, {stream.width}x{stream.height}, {duration_s:.2f} s, "
           f"{len(stream) / duration_s / 1e6:.3f} M ev/s; init {init}; every {args.every_ms:g} ms; "

@@ -8,7 +8,10 @@ packets of at least :data:`PACKET_S` of wall time. With ``loop`` the file repeat
 each pass shifted so the stream's time keeps increasing.
 
 dv-processing builds an ``EventStore`` one event at a time (about 0.5 us per event
-on one core), so one server keeps up with about 2 M events per second of wall time;
+on one core), so a server converting decoded events keeps up with about 2 M events per
+second of wall time. An AEDAT 4 file is therefore read by dv-processing itself
+(``MonoCameraRecording``) and its stores are sent as they are, which costs next to no
+CPU (its first pass; a ``--loop`` pass shifts times, so it converts).
 :func:`serve_recording` reports how late it sent (``send_lag_*``).
 
 The writer is deliberately never destroyed: ``NetworkWriter``'s destructor calls its
@@ -47,6 +50,41 @@ def _check_options(port: int, speed: float) -> None:
         raise LiveStreamError(f"--speed must be a positive number, got {speed}")
 
 
+def _numpy_batch(chunk, offset: int):
+    """``(times, take)`` of a decoded chunk: ``take(i, j)`` converts events i..j-1 to a dv store."""
+    events = chunk.events
+    if offset:
+        events = events.copy()
+        events["t"] += offset
+    return events["t"], lambda i, j: events_to_dv(events[i:j])
+
+
+def _native_batches(dv, path, first):
+    """The ``(times, take)`` batches of an AEDAT 4 file read by dv-processing itself, whose
+    stores are sent as they are, with no event-by-event conversion; None for other files
+    (or when dv-processing cannot open it as a one-camera recording)."""
+    from siamevent.events.io import resolve_event_file
+
+    resolved = resolve_event_file(path)
+    if resolved.suffix.lower() != ".aedat4":
+        return None
+    try:
+        recording = dv.io.MonoCameraRecording(str(resolved))
+        if not recording.isEventStreamAvailable() or recording.getEventResolution() != (first.width, first.height):
+            return None
+    except RuntimeError:
+        return None
+
+    def batches():
+        while True:
+            store = recording.getNextEventBatch()
+            if store is None:
+                return
+            yield store.timestamps(), lambda i, j, store=store: store.slice(i, j - i)
+
+    return batches()
+
+
 def serve_recording(path: str | os.PathLike, port: int, *, host: str = "127.0.0.1", speed: float = 1.0,
                     loop: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZE, on_listening=None) -> dict:
     """Serve ``path`` on ``dv://host:port`` until the file ends (or forever with ``loop``), SIGINT or SIGTERM.
@@ -66,6 +104,7 @@ def serve_recording(path: str | os.PathLike, port: int, *, host: str = "127.0.0.
     if first is None:
         raise SiamEventError(f"{path}: holds no events; nothing to replay")
     width, height = first.width, first.height
+    native = _native_batches(dv, path, first)
     definition = dv.io.Stream.EventStream(0, "events", "siamevent-replay", (int(width), int(height)))
     errors = []
     try:
@@ -89,30 +128,29 @@ def serve_recording(path: str | os.PathLike, port: int, *, host: str = "127.0.0.
         us_per_s = speed * 1e6
         while signals.reason is None:
             pass_first = pass_last = None
-            passes = itertools.chain([first], chunks) if summary["passes"] == 0 else iter_event_chunks(path, chunk_size)
-            for chunk in passes:
-                if not len(chunk):
+            if summary["passes"] == 0:
+                batches = native if native is not None else itertools.chain(
+                    [_numpy_batch(first, 0)], (_numpy_batch(c, 0) for c in chunks))
+            else:
+                batches = (_numpy_batch(c, offset) for c in iter_event_chunks(path, chunk_size))
+            for times, take in batches:
+                if not len(times):
                     continue
-                events, times = chunk.events, chunk.events["t"]
-                pass_first = chunk.t_first if pass_first is None else pass_first
-                pass_last = chunk.t_last
+                pass_first = int(times[0]) if pass_first is None else pass_first
+                pass_last = int(times[-1])
                 i = 0
-                while i < len(events) and signals.reason is None:
+                while i < len(times) and signals.reason is None:
                     now = time.monotonic()
-                    stream_now = t0 + int((now - wall0) * us_per_s) - offset  # in the file's time
-                    j = chunk.search_time(stream_now, "right")
+                    stream_now = t0 + int((now - wall0) * us_per_s)  # in the stream's time
+                    j = int(np.searchsorted(times, stream_now, side="right"))
                     if j > i:
-                        packet = events[i:j]
-                        if offset:
-                            packet = packet.copy()
-                            packet["t"] += offset
-                        lags.append(now - (wall0 + (int(times[i]) + offset - t0) / us_per_s))
-                        writer.writeEvents(events_to_dv(packet))
+                        lags.append(now - (wall0 + (int(times[i]) - t0) / us_per_s))
+                        writer.writeEvents(take(i, j))
                         summary["events"] += j - i
                         summary["packets"] += 1
                         i = j
                     else:
-                        due = wall0 + (int(times[i]) + offset - t0) / us_per_s
+                        due = wall0 + (int(times[i]) - t0) / us_per_s
                         time.sleep(max(due - now, PACKET_S))
                 if signals.reason is not None:
                     break
