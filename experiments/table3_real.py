@@ -55,6 +55,9 @@ VARIANTS = {
                       "val:max_search_density=0"], "siamfc"),
     "count2-mean-nocap": (["model.representation=count2", "model.input_norm=mean",
                            "train.pairs.max_search_density=0", "val:max_search_density=0"], "siamfc"),
+    # the time surface: bounded values, so no normalisation is needed; and with the mean one
+    "surface2": (["model.representation=surface2"], "siamfc"),
+    "surface2-mean": (["model.representation=surface2", "model.input_norm=mean"], "siamfc"),
     # the template is the first frame's crop through the frames network's own (frozen) backbone
     "count2-mean-frametpl": (["model.representation=count2", "model.input_norm=mean",
                               "model.template_input=frames"], "siamfc"),

@@ -327,3 +327,19 @@ def test_time_sorted_chunks_reach_only_their_own_bins(kernel):
     assert (reached[0] & reached[1]).sum() <= 4
     everywhere = embedder._reached_planes([(float(t.min()), float(t.max()))] * 2, 2, float(t.min()), float(t.max()))
     assert everywhere.all()
+
+
+def test_time_surface_keeps_each_pixels_latest_event_and_ignores_counts():
+    from siamevent.representations import FastEmbedder
+
+    surface = make_representation("surface2")
+    # pixel (1, 0): OFF at t=0 then t=50; pixel (2, 1): ON at t=100, three times
+    events = torch.tensor([[1, 0, 0, 0], [1, 0, 50, 0], [2, 1, 100, 1], [2, 1, 100, 1], [2, 1, 100, 1]],
+                          dtype=torch.float32)
+    out = surface([events], 2, 3, torch.tensor([[0.0, 100.0]]))[0]
+    assert out[0, 0, 1].item() == pytest.approx(np.exp(-1.0))  # the later of the two, tau = 0.5
+    assert out[1, 1, 2].item() == pytest.approx(1.0)  # three events at the window's end: still 1
+    assert int((out > 0).sum()) == 2
+    fast = FastEmbedder.from_module(surface)
+    table = events.numpy()
+    np.testing.assert_allclose(fast(*table.T, 2, 3, 0.0, 100.0), out.numpy(), rtol=1e-6)

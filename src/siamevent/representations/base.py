@@ -16,10 +16,12 @@ class EventRepresentation(nn.Module, ABC):
 
     Subclasses set ``num_channels`` and implement :meth:`channel_values`, which
     yields ``(channel, value)`` pairs of per-event tensors; this class adds each
-    value into its channel at the event's pixel.
+    value into its channel at the event's pixel (or keeps the largest, with ``reduce = "max"``).
     """
 
     num_channels: int
+    #: how values meeting at one pixel combine: "sum" (counts, kernels) or "max" (time surfaces)
+    reduce: str = "sum"
 
     @abstractmethod
     def channel_values(self, batch: EventBatch) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
@@ -36,5 +38,8 @@ class EventRepresentation(nn.Module, ABC):
         out = torch.zeros(size, dtype=torch.float32, device=device)
         for channel, value in self.channel_values(batch):
             index = (sample_offset + channel) * (batch.height * batch.width) + plane
-            out = out.index_add(0, index, value.to(torch.float32))
+            if self.reduce == "max":  # every value is positive, so the zeros of empty pixels never win
+                out = out.scatter_reduce(0, index, value.to(torch.float32), "amax", include_self=True)
+            else:
+                out = out.index_add(0, index, value.to(torch.float32))
         return out.view(batch.num_samples, self.num_channels, batch.height, batch.width)

@@ -26,6 +26,7 @@ from numba import types
 from numba.extending import overload
 
 from siamevent.errors import ConfigError, EventValidationError
+from siamevent.representations.images import SURFACE_DECAY
 from siamevent.representations.kernels import KernelTable
 from siamevent.representations.registry import REPRESENTATIONS
 
@@ -262,6 +263,24 @@ def _count(x, y, t, p, start, stop, t0, t1, by_polarity, planes, buffer):
 
 
 @nb.njit(cache=True, nogil=True)
+def _surface(x, y, t, p, start, stop, t0, t1, decay, planes, buffer):
+    """The time surface: per pixel and polarity, the largest exp(-decay (1 - tau)) of its events."""
+    _, height, width = buffer.shape
+    _zero_planes(buffer, planes)
+    inverse_span = _inverse_span(t0, t1)
+    for i in range(start, stop):
+        column = _grid_index(x[i], width)
+        row = _grid_index(y[i], height)
+        time64 = np.float64(t[i])
+        if column < 0 or row < 0 or not _in_window(time64, t0, t1):
+            continue
+        value = np.float32(np.exp(-decay * (1.0 - (time64 - t0) * inverse_span)))
+        channel = np.int64(p[i] > 0)
+        if value > buffer[channel, row, column]:
+            buffer[channel, row, column] = value
+
+
+@nb.njit(cache=True, nogil=True)
 def _reached_bins(kind, low, high, t0, t1, bins, resolution, support_low, support_high):
     """The bins [first, stop) that events with times in [low, high] can write to.
 
@@ -337,7 +356,7 @@ def _check_out(out, shape) -> np.ndarray:
 
 
 class FastEmbedder:
-    """A reusable fast embedding: ``kind`` is ``"est"``, ``"count1"``, ``"count2"`` or ``"voxel"``.
+    """A reusable fast embedding: ``kind`` is ``"est"``, ``"count1"``, ``"count2"``, ``"voxel"`` or ``"surface2"``.
 
     ``bins`` is EST's bins per polarity or the voxel grid's bins; ``kernel`` is an
     EST kernel table (``None``: the exact trilinear kernel). Build one from a
@@ -345,7 +364,7 @@ class FastEmbedder:
     the trained model holds. Keeps its scratch buffers between calls.
     """
 
-    KINDS = ("est", "count1", "count2", "voxel")
+    KINDS = ("est", "count1", "count2", "voxel", "surface2")
 
     def __init__(self, kind: str, bins: int = 9, kernel: KernelTable | None = None):
         if kind not in self.KINDS:
@@ -360,7 +379,7 @@ class FastEmbedder:
         self.kind = kind
         self.bins = int(bins)
         self.kernel = kernel
-        self.num_channels = {"est": 2 * self.bins, "count1": 1, "count2": 2, "voxel": self.bins}[kind]
+        self.num_channels = {"est": 2 * self.bins, "count1": 1, "count2": 2, "voxel": self.bins, "surface2": 2}[kind]
         self._scratch: np.ndarray | None = None
         if kernel is not None:
             nonzero = np.flatnonzero(kernel.values)
@@ -383,9 +402,11 @@ class FastEmbedder:
     def from_module(cls, module, resolution: int = 256) -> "FastEmbedder":
         """Match a representation module, tabulating an EST's current kernel at ``resolution``."""
         from siamevent.representations.est import EventSpikeTensor
-        from siamevent.representations.images import EventCountImage, PolarityCountImage
+        from siamevent.representations.images import EventCountImage, PolarityCountImage, PolarityTimeSurface
         from siamevent.representations.voxel import VoxelGrid
 
+        if isinstance(module, PolarityTimeSurface):
+            return cls("surface2")
         if isinstance(module, EventSpikeTensor):
             return cls("est", module.bins, module.kernel_table(resolution))
         if isinstance(module, VoxelGrid):
@@ -407,7 +428,9 @@ class FastEmbedder:
         n = len(x)
         # a second chunk may cost a zeroing and an adding pass over a whole output-sized partial
         per_chunk = max(MIN_EVENTS_PER_THREAD, self.num_channels * height * width // 2)
-        bounds = _split(n, max(1, min(num_threads(), n // per_chunk)))
+        # a surface keeps the latest value per pixel, so its chunks would need a max merge; one does
+        parts = 1 if self.kind == "surface2" else max(1, min(num_threads(), n // per_chunk))
+        bounds = _split(n, parts)
         # the chunks' time ranges give the default window and, with several chunks, the planes
         # each chunk can reach: time-sorted chunks share only the planes at their boundary
         ranges = []
@@ -434,6 +457,8 @@ class FastEmbedder:
             extra = (self.bins, self._table, self.kernel.resolution, *self._support)
         elif self.kind == "voxel":
             kernel, extra = _voxel, (self.bins,)
+        elif self.kind == "surface2":
+            kernel, extra = _surface, (SURFACE_DECAY,)
         else:
             kernel, extra = _count, (self.kind == "count2",)
         _run_chunks(kernel, bounds,

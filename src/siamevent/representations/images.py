@@ -1,4 +1,5 @@
-"""Event count images: the one- and two-channel images of the paper's embedding ablation."""
+"""Event count images (the one- and two-channel images of the paper's embedding ablation)
+and the two-channel time surface."""
 
 from __future__ import annotations
 
@@ -23,3 +24,25 @@ class PolarityCountImage(EventRepresentation):
 
     def channel_values(self, batch):
         yield batch.on.to(torch.int64), torch.ones_like(batch.dt, dtype=torch.float32)
+
+
+#: a time surface's decay over one window: the window's first instant is worth exp(-2)
+SURFACE_DECAY = 2.0
+
+
+class PolarityTimeSurface(EventRepresentation):
+    """Two channels ``[OFF, ON]``: at each pixel, ``exp(-2 (1 - tau))`` of its latest event,
+    ``tau`` the event's time normalised over the window (so 1 at the window's end, e^-2 at its
+    start, 0 without an event): an exponentially decaying time surface (Lagorce et al., HOTS).
+
+    Under camera motion an edge sweeps a band of pixels within one window; counts fill that
+    band evenly, while the surface peaks where the edge is now and fades behind it, and it
+    does not grow with the number of events.
+    """
+
+    num_channels = 2
+    reduce = "max"
+
+    def channel_values(self, batch):
+        tau = batch.normalized_time()
+        yield batch.on.to(torch.int64), torch.exp(-SURFACE_DECAY * (1.0 - tau))
