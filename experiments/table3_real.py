@@ -70,6 +70,9 @@ VARIANTS = {
     # distilled from the frames network it starts from (train.distill_from is set to --init-backbone)
     "count2-distill": (["model.representation=count2", "DISTILL"], "siamfc"),
     "count2-mean-distill": (["model.representation=count2", "model.input_norm=mean", "DISTILL"], "siamfc"),
+    # soft targets: the frames network's response maps on the pair's frame crops
+    "count2-mean-rdistill": (["model.representation=count2", "model.input_norm=mean", "DISTILL",
+                              "train.distill_target=response"], "siamfc"),
 }
 DEFAULT_VARIANTS = ("count1", "count2", "voxel2", "est")
 

@@ -295,6 +295,35 @@ def test_distillation_pulls_event_features_toward_a_frozen_frames_network(split_
         train(event_teacher, tmp_path / "bad", progress=False)
 
 
+def test_response_distillation_is_the_kl_divergence_from_the_teachers_maps(split_dir):
+    from siamevent.training.losses import response_distillation_loss
+    from siamevent.training.pairs import collate_pairs
+    from siamevent.training.trainer import PairForward
+
+    teacher_logits = torch.randn(2, 1, 5, 5) * 3
+    assert response_distillation_loss(teacher_logits, teacher_logits).item() == pytest.approx(0.0, abs=1e-6)
+    assert response_distillation_loss(teacher_logits + 1.0, teacher_logits).item() > 0
+    p, q = torch.sigmoid(torch.tensor(0.3)), torch.sigmoid(torch.tensor(-1.2))
+    kl = q * torch.log(q / p) + (1 - q) * torch.log((1 - q) / (1 - p))
+    assert response_distillation_loss(torch.full((1, 1, 1, 1), 0.3), torch.full((1, 1, 1, 1), -1.2)).item() \
+        == pytest.approx(kl.item(), rel=1e-5)
+
+    frames_model = ModelConfig(representation="frames", exemplar_size=95, instance_size=127, width_mult=0.25)
+    torch.manual_seed(5)
+    teacher = SiamEventNet(frames_model)
+    config = tiny_config(split_dir, distill_target="response",
+                         pairs={"edge_init": False, "search_window_gt_interval": True, "max_gap_us": 10 * ROW_US,
+                                "min_events": 5})
+    config = config.replace(train=config.train.replace(distill_from="unused-here"))
+    sampler = PairSampler(config)
+    batch = collate_pairs([sampler.pair(0, i) for i in range(2)])
+    student = SiamEventNet(config.model)
+    responses, distill = PairForward(student, teacher, distill_target="response").train()(batch)
+    with torch.no_grad():
+        expected = teacher(batch["template_image"], batch["search_image"])
+    torch.testing.assert_close(distill, response_distillation_loss(responses, expected))
+
+
 def test_validation_with_edge_init_then_forked_loader_workers_in_the_next_epoch(split_dir, tmp_path):
     """Validation runs the simulator (numba parallel loops) in the training process; the next
     epoch forks its data-loader worker, whose edge initialisation runs the simulator again.

@@ -164,6 +164,10 @@ class TrainConfig(StrictConfig):
     #: ``distill_weight`` beside the logistic loss; the frames network itself is not trained
     distill_from: str | None = None
     distill_weight: float = 1.0
+    #: what the student is pulled toward: the teacher's conv5 ``"features"``, or its
+    #: ``"response"`` maps (soft targets: per cell, the KL divergence of the student's target
+    #: probability from the teacher's, Hinton et al. 2015), which leave the features free
+    distill_target: Literal["features", "response"] = "features"
     #: start from the weights of this checkpoint (fine-tuning); its model config must match
     init_weights: str | None = None
     #: with a frames template (``model.template_input="frames"``) also train its backbone;

@@ -58,3 +58,18 @@ def feature_distillation_loss(student: torch.Tensor, teacher: torch.Tensor) -> t
         raise ValueError(f"student features {tuple(student.shape)} and teacher features "
                          f"{tuple(teacher.shape)} differ in shape")
     return (student - teacher).pow(2).mean() / teacher.pow(2).mean().clamp_min(1e-12)
+
+
+def response_distillation_loss(student: torch.Tensor, teacher: torch.Tensor) -> torch.Tensor:
+    """Mean KL divergence, per response cell, of the student's target probabilities from the teacher's.
+
+    Both are logit maps ``(B, 1, R, R)``; each cell is a Bernoulli (target or not). 0 when the
+    student's map equals the teacher's, whatever the teacher's confidence.
+    """
+    if student.shape != teacher.shape:
+        raise ValueError(f"student responses {tuple(student.shape)} and teacher responses "
+                         f"{tuple(teacher.shape)} differ in shape")
+    target = torch.sigmoid(teacher)
+    cross = F.binary_cross_entropy_with_logits(student, target, reduction="none")
+    entropy = F.binary_cross_entropy_with_logits(teacher, target, reduction="none")
+    return (cross - entropy).mean()

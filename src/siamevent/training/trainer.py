@@ -38,7 +38,11 @@ from siamevent.training.distributed import (
     mean_across_processes,
     shutdown,
 )
-from siamevent.training.losses import balanced_logistic_loss, feature_distillation_loss
+from siamevent.training.losses import (
+    balanced_logistic_loss,
+    feature_distillation_loss,
+    response_distillation_loss,
+)
 from siamevent.training.pairs import PairDataset, collate_pairs, derive_seed
 
 LOG_FILE = "train_log.jsonl"
@@ -54,13 +58,14 @@ class PairForward(nn.Module):
     """Embedding + Siamese forward in one module, so DDP sees every parameter used.
 
     With a ``teacher`` (a frozen frames network, for distillation) it returns the
-    responses and the feature distillation loss of the pair's frame crops.
+    responses and the distillation loss of the pair's frame crops (``train.distill_target``).
     """
 
-    def __init__(self, net, teacher=None, train_template_backbone: bool = False):
+    def __init__(self, net, teacher=None, train_template_backbone: bool = False, distill_target: str = "features"):
         super().__init__()
         self.net = net
         self.teacher = teacher
+        self.distill_target = distill_target
         if teacher is not None:
             teacher.requires_grad_(False)
         self.frozen_template = net.template_backbone is not None and not train_template_backbone
@@ -94,8 +99,13 @@ class PairForward(nn.Module):
         with torch.no_grad():
             teacher_z = self.teacher.features(batch["template_image"].to(device))
             teacher_x = self.teacher.features(batch["search_image"].to(device))
+        responses = net.correlate(zf, xf)
+        if self.distill_target == "response":
+            with torch.no_grad():
+                teacher_responses = self.teacher.correlate(teacher_z, teacher_x)
+            return responses, response_distillation_loss(responses, teacher_responses)
         distill = 0.5 * (feature_distillation_loss(zf, teacher_z) + feature_distillation_loss(xf, teacher_x))
-        return net.correlate(zf, xf), distill
+        return responses, distill
 
 
 def load_teacher(config: ExperimentConfig, device) -> nn.Module | None:
@@ -293,7 +303,8 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
             config.save(out_dir / "config.json")
         barrier(context)
 
-        model: nn.Module = PairForward(net, load_teacher(config, context.device), train_cfg.train_template_backbone)
+        model: nn.Module = PairForward(net, load_teacher(config, context.device), train_cfg.train_template_backbone,
+                                       train_cfg.distill_target)
         if context.enabled:
             model = nn.parallel.DistributedDataParallel(
                 model, device_ids=[context.device.index] if context.device.type == "cuda" else None
