@@ -34,16 +34,18 @@ REAL_PAIR_SETTINGS = (
 )
 PAIRS_PER_STEP = 8
 SHIPPED_FAST = REPO_ROOT / "src" / "siamevent" / "weights" / "fast" / "model.pt"
-#: name -> (settings beyond the shared ones, start: "siamfc" = --init-backbone, "scratch", or a checkpoint)
+#: name -> (settings beyond the shared ones, start: "siamfc" = --init-backbone, "scratch", or a checkpoint).
+#: Every variant names its input normalisation: the ``fast`` preset's default changed to "mean"
+#: in session 4, and a variant must mean the same run whenever it is rerun.
 VARIANTS = {
-    "count1": (["model.representation=count1"], "siamfc"),
-    "count2": (["model.representation=count2"], "siamfc"),
-    "voxel2": (["model.representation=voxel2"], "siamfc"),
-    "est": (["model.representation=est"], "siamfc"),
+    "count1": (["model.input_norm=none", "model.representation=count1"], "siamfc"),
+    "count2": (["model.input_norm=none", "model.representation=count2"], "siamfc"),
+    "voxel2": (["model.input_norm=none", "model.representation=voxel2"], "siamfc"),
+    "est": (["model.input_norm=none", "model.representation=est"], "siamfc"),
     "count2-mean": (["model.representation=count2", "model.input_norm=mean"], "siamfc"),
     "count1-mean": (["model.representation=count1", "model.input_norm=mean"], "siamfc"),
     "count2-log": (["model.representation=count2", "model.input_norm=log"], "siamfc"),
-    "count2-scratch": (["model.representation=count2"], "scratch"),
+    "count2-scratch": (["model.input_norm=none", "model.representation=count2"], "scratch"),
     "count2-mean-mix50": (["model.representation=count2", "model.input_norm=mean",
                            "train.procedural_fraction=0.5"], "siamfc"),
     # twice the width (conv5: 128 channels), so no start from the quarter-width frames network;
@@ -51,12 +53,12 @@ VARIANTS = {
     "count2-mean-w05-scratch": (["model.representation=count2", "model.input_norm=mean", "model.width_mult=0.5",
                                  "model.head_scale=0.005"], "scratch"),
     # trained without the density cap, so validated without it too
-    "count2-nocap": (["model.representation=count2", "train.pairs.max_search_density=0",
+    "count2-nocap": (["model.input_norm=none", "model.representation=count2", "train.pairs.max_search_density=0",
                       "val:max_search_density=0"], "siamfc"),
     "count2-mean-nocap": (["model.representation=count2", "model.input_norm=mean",
                            "train.pairs.max_search_density=0", "val:max_search_density=0"], "siamfc"),
-    # the time surface: bounded values, so no normalisation is needed; and with the mean one
-    "surface2": (["model.representation=surface2"], "siamfc"),
+    # the time surface: its values are bounded, so it is tried without normalisation too
+    "surface2": (["model.input_norm=none", "model.representation=surface2"], "siamfc"),
     "surface2-mean": (["model.representation=surface2", "model.input_norm=mean"], "siamfc"),
     # the template is the first frame's crop through the frames network's own (frozen) backbone
     "count2-mean-frametpl": (["model.representation=count2", "model.input_norm=mean",
@@ -66,9 +68,9 @@ VARIANTS = {
                             "train.pairs.edge_init_min_shift_px=2", "val:edge_init_min_shift_px=2"], "siamfc"),
     "count1-mean-sweep2": (["model.representation=count1", "model.input_norm=mean",
                             "train.pairs.edge_init_min_shift_px=2", "val:edge_init_min_shift_px=2"], "siamfc"),
-    "est-shipped": (["model.representation=est"], str(SHIPPED_FAST)),
+    "est-shipped": (["model.input_norm=none", "model.representation=est"], str(SHIPPED_FAST)),
     # distilled from the frames network it starts from (train.distill_from is set to --init-backbone)
-    "count2-distill": (["model.representation=count2", "DISTILL"], "siamfc"),
+    "count2-distill": (["model.input_norm=none", "model.representation=count2", "DISTILL"], "siamfc"),
     "count2-mean-distill": (["model.representation=count2", "model.input_norm=mean", "DISTILL"], "siamfc"),
     # soft targets: the frames network's response maps on the pair's frame crops
     "count2-mean-rdistill": (["model.representation=count2", "model.input_norm=mean", "DISTILL",
