@@ -43,6 +43,9 @@ VARIANTS = {
     "voxel2": (["model.input_norm=none", "model.representation=voxel2"], "siamfc"),
     "est": (["model.input_norm=none", "model.representation=est"], "siamfc"),
     "count2-mean": (["model.representation=count2", "model.input_norm=mean"], "siamfc"),
+    # the same run with other pair seeds: how far val success moves with the draw of pairs alone
+    "count2-mean-seed1": (["model.representation=count2", "model.input_norm=mean", "train.seed=1"], "siamfc"),
+    "count2-mean-seed2": (["model.representation=count2", "model.input_norm=mean", "train.seed=2"], "siamfc"),
     "count1-mean": (["model.representation=count1", "model.input_norm=mean"], "siamfc"),
     "count2-log": (["model.representation=count2", "model.input_norm=log"], "siamfc"),
     "count2-scratch": (["model.input_norm=none", "model.representation=count2"], "scratch"),
