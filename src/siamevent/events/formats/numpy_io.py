@@ -76,16 +76,20 @@ def _scalar(path, archive, key: str) -> int | None:
     return int(value.reshape(()))
 
 
+def _declared_size(path, archive) -> tuple[int | None, int | None]:
+    """The archive's ``sensor_size`` ``(W, H[, ...])``, else its ``width`` / ``height`` scalars."""
+    if "sensor_size" in archive.files:
+        size = archive["sensor_size"].reshape(-1)
+        return int(size[0]), int(size[1])
+    return _scalar(path, archive, "width"), _scalar(path, archive, "height")
+
+
 def read_npz(path, *, width=None, height=None, sort=False) -> EventStream:
     require_magic(path, NPZ_MAGIC, ".npz (zip)")
     try:
         with open(path, "rb") as handle, _load(path, handle, ".npz") as archive:
             files = set(archive.files)
-            if "sensor_size" in files:
-                size = archive["sensor_size"].reshape(-1)
-                file_width, file_height = int(size[0]), int(size[1])
-            else:
-                file_width, file_height = _scalar(path, archive, "width"), _scalar(path, archive, "height")
+            file_width, file_height = _declared_size(path, archive)
             width = width if width is not None else file_width
             height = height if height is not None else file_height
             if set(FIELDS) <= files:
@@ -225,11 +229,7 @@ def _archive_layout(path, archive: zipfile.ZipFile) -> tuple[list[str] | str, in
     """The members holding x, y, t, p (or the one structured member), and the declared sensor size."""
     with np.load(path, allow_pickle=False) as whole:
         files = set(whole.files)
-        if "sensor_size" in files:
-            size = whole["sensor_size"].reshape(-1)
-            width, height = int(size[0]), int(size[1])
-        else:
-            width, height = _scalar(path, whole, "width"), _scalar(path, whole, "height")
+        width, height = _declared_size(path, whole)
     if set(FIELDS) <= files:
         return [_member(archive, f) for f in FIELDS], width, height
     structured = []
