@@ -447,3 +447,30 @@ def test_from_pretrained_loads_a_checkpoint(tmp_path, square):
     stream, boxes, ts = square
     reference = list(make_tracker(window_mode="duration").track(stream, boxes[0], ts))
     assert [r[1] for r in tracker.track(stream, boxes[0], ts)] == [r[1] for r in reference]
+
+
+def test_an_ensemble_averages_its_members_responses(tmp_path, square):
+    from siamevent.tracking.ensemble import EnsembleBranches
+    from siamevent.training.checkpoint import save_checkpoint
+    from siamevent.training.config import ExperimentConfig
+
+    paths = []
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        paths.append(save_checkpoint(tmp_path / f"m{seed}.pt", SiamEventNet(SMALL_MODEL),
+                                     ExperimentConfig(name="test", model=SMALL_MODEL)))
+    ensemble = SiamEventTracker.from_pretrained("paper", weights=paths)
+    members = [SiamEventTracker.from_pretrained("paper", weights=p) for p in paths]
+    stream, boxes, ts = square
+    for tracker in (ensemble, *members):
+        tracker.init(tracker.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+    window = ensemble.window(stream, int(ts[0]), int(ts[1]))
+    search_size = search_region_size(*ensemble._size, ensemble.exemplar_size, ensemble.instance_size)
+    crops = ensemble.search_tensors(window, search_size, int(ts[0]), int(ts[1]))
+    expected = np.mean([m.locator.responses(crops) for m in members], axis=0)
+    np.testing.assert_allclose(ensemble.locator.responses(crops), expected, rtol=1e-5, atol=1e-6)
+    assert np.isfinite(np.array([r[1] for r in ensemble.track(stream, boxes[0], ts)])).all()
+
+    other = ModelConfig(representation="count1", exemplar_size=87, instance_size=127, width_mult=0.25)
+    with pytest.raises(TrackingError, match="differs from member 0 in representation"):
+        EnsembleBranches([SiamEventNet(SMALL_MODEL), SiamEventNet(other)], [SMALL_MODEL, other])

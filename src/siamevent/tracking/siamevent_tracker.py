@@ -97,14 +97,28 @@ class SiamEventTracker(EventTracker):
                         **overrides) -> "SiamEventTracker":
         """The tracker of preset ``config`` ("fast" or "paper") with its trained network.
 
-        ``weights`` defaults to the checkpoint shipped in ``siamevent/weights/<config>/``;
+        ``weights`` defaults to the checkpoint shipped in ``siamevent/weights/<config>/``; a
+        list of checkpoints makes an ensemble (:meth:`ensemble`);
         ``overrides`` are :class:`TrackerConfig` fields (e.g. ``backend="onnx"``).
         """
         from siamevent.tracking.pretrained import load_pretrained
 
         tracker_config = tracker_preset(config, **overrides)
+        if isinstance(weights, (list, tuple)):
+            return cls.ensemble(weights, tracker_config)
         net, experiment = load_pretrained(config, weights)
         return cls(net, experiment.model, tracker_config)
+
+    @classmethod
+    def ensemble(cls, weights, config: TrackerConfig) -> "SiamEventTracker":
+        """One tracker searching with several checkpoints at once (their responses averaged;
+        :mod:`siamevent.tracking.ensemble`). They must share embedding and crop sizes."""
+        from siamevent.tracking.ensemble import EnsembleBranches
+        from siamevent.tracking.pretrained import load_pretrained
+
+        loaded = [load_pretrained(weights=path) for path in weights]
+        nets, models = [net for net, _ in loaded], [experiment.model for _, experiment in loaded]
+        return cls(nets[0], models[0], config, branches=EnsembleBranches(nets, models))
 
     # ------------------------------------------------------------------ state
     @property

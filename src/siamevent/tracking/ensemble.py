@@ -1,0 +1,41 @@
+"""Several trained networks of one input kind, searched as one: their response maps are averaged.
+
+The members share the embedding (representation, bins, input normalisation) and the crop
+sizes, so one embedded template and one set of search crops serve them all; each member
+runs its own backbone and head. :class:`EnsembleBranches` speaks the branches protocol of
+:class:`~siamevent.tracking.siamese_core.SiameseLocator`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from siamevent.errors import TrackingError
+from siamevent.tracking.siamese_core import TorchBranches
+
+#: ModelConfig fields the members must agree on, so that they read the same crops
+SHARED_FIELDS = ("representation", "bins", "input_norm", "exemplar_size", "instance_size", "template_input")
+
+
+class EnsembleBranches:
+    """``template(z)`` per member; ``responses`` = the members' response maps, averaged."""
+
+    def __init__(self, nets, model_configs):
+        if len(nets) < 2:
+            raise TrackingError("an ensemble needs at least two networks")
+        first = model_configs[0]
+        for k, config in enumerate(model_configs[1:], start=1):
+            differing = [f for f in SHARED_FIELDS if getattr(config, f) != getattr(first, f)]
+            if differing:
+                raise TrackingError(
+                    f"ensemble member {k} differs from member 0 in {', '.join(differing)}; "
+                    "members must read the same crops"
+                )
+        self.members = [TorchBranches(net) for net in nets]
+
+    def template(self, z: np.ndarray):
+        return [member.template(z) for member in self.members]
+
+    def responses(self, templates, x: np.ndarray) -> np.ndarray:
+        maps = [member.responses(zf, x) for member, zf in zip(self.members, templates)]
+        return np.mean(maps, axis=0, dtype=np.float32)
