@@ -46,6 +46,9 @@ VARIANTS = {
     # the same run with other pair seeds: how far val success moves with the draw of pairs alone
     "count2-mean-seed1": (["model.representation=count2", "model.input_norm=mean", "train.seed=1"], "siamfc"),
     "count2-mean-seed2": (["model.representation=count2", "model.input_norm=mean", "train.seed=2"], "siamfc"),
+    # augmentation: left-right flips of whole pairs, and up to half the search events dropped
+    "count2-mean-aug": (["model.representation=count2", "model.input_norm=mean", "train.pairs.flip_prob=0.5",
+                         "train.pairs.search_event_dropout=0.5"], "siamfc"),
     "count1-mean": (["model.representation=count1", "model.input_norm=mean"], "siamfc"),
     "count2-log": (["model.representation=count2", "model.input_norm=log"], "siamfc"),
     "count2-scratch": (["model.input_norm=none", "model.representation=count2"], "scratch"),

@@ -395,3 +395,28 @@ def test_precomputed_edge_initialisation_gives_the_same_pairs(split_dir):
         for field in ("x", "y", "t", "p"):
             np.testing.assert_array_equal(getattr(a.template, field), getattr(b.template, field))
             np.testing.assert_array_equal(getattr(a.search, field), getattr(b.search, field))
+
+
+def test_flip_and_search_event_dropout_augment_pairs_and_nothing_else(split_dir):
+    from siamevent.training.pairs import collate_pairs
+    from siamevent.training.trainer import PairForward
+
+    pairs = {"edge_init": False, "search_window_gt_interval": True, "max_gap_us": 10 * ROW_US, "min_events": 5}
+    plain = PairSampler(tiny_config(split_dir, data_split="train", pairs=pairs))
+    augmented = PairSampler(tiny_config(split_dir, data_split="train",
+                                        pairs={**pairs, "flip_prob": 1.0, "search_event_dropout": 0.5}))
+    for index in range(6):
+        a, b = plain.pair(0, index), augmented.pair(0, index)
+        assert not a.flip and b.flip
+        assert (a.sequence, a.search_window, a.template_window) == (b.sequence, b.search_window, b.template_window)
+        np.testing.assert_array_equal(a.template.t, b.template.t)  # the template is untouched
+        assert 0.5 * len(a.search) - 20 <= len(b.search) <= len(a.search)
+        kept = np.isin(a.search.t, b.search.t)  # a subset, in order
+        assert np.all(np.diff(b.search.t) >= 0) and kept.sum() >= len(b.search)
+    batch = collate_pairs([augmented.pair(0, i) for i in range(2)])
+    net = SiamEventNet(augmented.config.model).eval()
+    z = net.embed_crops(batch["template"], net.config.exemplar_size, batch["template_windows"])
+    x = net.embed_crops(batch["search"], net.config.instance_size, batch["search_windows"])
+    torch.testing.assert_close(PairForward(net).eval()(batch), net(z.flip(-1), x.flip(-1)))
+    with pytest.raises(ConfigError, match="flip_prob"):
+        tiny_config(split_dir, pairs={"flip_prob": 1.5})

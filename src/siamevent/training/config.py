@@ -96,6 +96,11 @@ class PairConfig(StrictConfig):
     precompute_edge_init: bool = False
     #: skip pairs whose template or search region holds fewer events than this
     min_events: int = 10
+    #: (augmentation) each search crop drops a fraction of its events drawn uniformly from
+    #: [0, this): the densities of fainter targets and sparser scenes; 0 = off
+    search_event_dropout: float = 0.0
+    #: (augmentation) probability that a pair's two crops are mirrored left-right together
+    flip_prob: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("template_window_us", "search_window_us", "max_gap_us"):
@@ -112,6 +117,10 @@ class PairConfig(StrictConfig):
             raise ConfigError(f"PairConfig.max_search_density={self.max_search_density} must be >= 0")
         if not self.edge_init_min_shift_px >= 0:
             raise ConfigError(f"PairConfig.edge_init_min_shift_px={self.edge_init_min_shift_px} must be >= 0")
+        if not 0.0 <= self.search_event_dropout < 1.0:
+            raise ConfigError(f"PairConfig.search_event_dropout={self.search_event_dropout} must lie in [0, 1)")
+        if not 0.0 <= self.flip_prob <= 1.0:
+            raise ConfigError(f"PairConfig.flip_prob={self.flip_prob} must lie in [0, 1]")
         if self.max_overlap_us < 0:
             raise ConfigError(f"PairConfig.max_overlap_us={self.max_overlap_us} must be >= 0")
         if not 0 <= self.max_stretch < 1:

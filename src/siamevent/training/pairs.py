@@ -48,6 +48,8 @@ class TrainingPair:
     #: (distillation) the frames' crops of the same two regions, ``(3, S, S)`` float32
     template_image: np.ndarray | None = None
     search_image: np.ndarray | None = None
+    #: (augmentation) mirror both crops left-right once embedded (``PairConfig.flip_prob``)
+    flip: bool = False
 
 
 @dataclass
@@ -222,7 +224,7 @@ class PairSampler:
                 continue
             last = self._build(track, *rows_pair, search_us, rng)
             if self._enough_events(last):
-                return last
+                return self._augment(last, rng)
         if last is None:
             raise SequenceError(
                 f"{track.name}: no two valid GT rows are within max_gap_us={self.pairs.max_gap_us} us "
@@ -345,6 +347,19 @@ class PairSampler:
                                    t=search.t[start:], p=search.p[start:])
         return kept, (max(int(kept.t[0]) - 1, window[0]), window[1])
 
+    def _augment(self, pair: TrainingPair, rng: np.random.Generator) -> TrainingPair:
+        """Search-event dropout and the left-right flip; drawn after everything else, so that
+        without them every pair is what it was before they existed."""
+        dropout = self.pairs.search_event_dropout
+        if dropout > 0 and isinstance(pair.search, RegionEvents) and len(pair.search):
+            kept = rng.random(len(pair.search)) >= rng.uniform(0.0, dropout)
+            search = pair.search
+            pair = dataclasses.replace(pair, search=dataclasses.replace(
+                search, x=search.x[kept], y=search.y[kept], t=search.t[kept], p=search.p[kept]))
+        if self.pairs.flip_prob > 0 and rng.random() < self.pairs.flip_prob:
+            pair = dataclasses.replace(pair, flip=True)
+        return pair
+
     def _enough_events(self, pair: TrainingPair) -> bool:
         regions = [crop for crop in (pair.template, pair.search) if isinstance(crop, RegionEvents)]
         return all(len(crop) >= self.pairs.min_events for crop in regions)
@@ -388,6 +403,7 @@ def collate_pairs(pairs: list[TrainingPair]) -> dict:
         "template_windows": [p.template_window for p in pairs],
         "search_windows": [p.search_window for p in pairs],
         "sequences": [p.sequence for p in pairs],
+        "flips": [p.flip for p in pairs],
     }
     for key in ("template", "search"):
         crops = [getattr(p, key) for p in pairs]

@@ -92,13 +92,15 @@ class PairForward(nn.Module):
             x = batch["search"].to(device)
         else:
             x = net.embed_crops(batch["search"], config.instance_size, batch["search_windows"])
+        flips = batch.get("flips")
+        z, x = _mirrored(z, flips), _mirrored(x, flips)
         if self.teacher is None:
             return net(z, x)
         zf, xf = net.template_features(z), net.features(x)
         device = zf.device
         with torch.no_grad():
-            teacher_z = self.teacher.features(batch["template_image"].to(device))
-            teacher_x = self.teacher.features(batch["search_image"].to(device))
+            teacher_z = self.teacher.features(_mirrored(batch["template_image"].to(device), flips))
+            teacher_x = self.teacher.features(_mirrored(batch["search_image"].to(device), flips))
         responses = net.correlate(zf, xf)
         if self.distill_target == "response":
             with torch.no_grad():
@@ -106,6 +108,14 @@ class PairForward(nn.Module):
             return responses, response_distillation_loss(responses, teacher_responses)
         distill = 0.5 * (feature_distillation_loss(zf, teacher_z) + feature_distillation_loss(xf, teacher_x))
         return responses, distill
+
+
+def _mirrored(crops: torch.Tensor, flips) -> torch.Tensor:
+    """``crops`` with the samples whose flag in ``flips`` is set mirrored left-right."""
+    if not flips or not any(flips):
+        return crops
+    mask = torch.tensor(flips, device=crops.device).view(-1, 1, 1, 1)
+    return torch.where(mask, crops.flip(-1), crops)
 
 
 def load_teacher(config: ExperimentConfig, device) -> nn.Module | None:
