@@ -420,3 +420,31 @@ def test_flip_and_search_event_dropout_augment_pairs_and_nothing_else(split_dir)
     torch.testing.assert_close(PairForward(net).eval()(batch), net(z.flip(-1), x.flip(-1)))
     with pytest.raises(ConfigError, match="flip_prob"):
         tiny_config(split_dir, pairs={"flip_prob": 1.5})
+
+
+def test_a_hung_loader_worker_ends_training_with_a_resumable_error(split_dir, tmp_path, monkeypatch):
+    import time as time_module
+
+    import cv2
+
+    from siamevent.errors import TrainingError
+    from siamevent.training import pairs, trainer
+
+    config = tiny_config(split_dir, epochs=1, epoch_size=8, num_workers=1, data_split="train")
+    original = pairs.PairDataset.__getitem__
+
+    def hang_after_two_batches(self, item):
+        if (item[1] if isinstance(item, tuple) else item) >= 4:
+            time_module.sleep(30)
+        return original(self, item)
+
+    monkeypatch.setattr(pairs.PairDataset, "__getitem__", hang_after_two_batches)  # forked into the worker
+    monkeypatch.setattr(trainer, "LOADER_TIMEOUT_S", 2.0)
+    threads = cv2.getNumThreads()
+    try:
+        with pytest.raises(TrainingError, match="no batch in 2 s .*--resume"):
+            trainer.train(config, tmp_path / "run", progress=False)
+        assert cv2.getNumThreads() == 1  # OpenCV sequential: no pool for the worker to inherit
+    finally:
+        cv2.setNumThreads(threads)
+    assert (tmp_path / "run" / "last.pt").is_file() and not (tmp_path / "run" / "model.pt").exists()

@@ -65,3 +65,7 @@ class TrackingError(SiamEventError):
 
 class TrainingDivergedError(SiamEventError):
     """The training loss stopped being finite; the last good checkpoint is kept."""
+
+
+class TrainingError(SiamEventError):
+    """Training cannot go on (e.g. its data loader hung); the last checkpoint is kept for --resume."""

@@ -27,7 +27,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from siamevent.errors import CheckpointError, ConfigError, TrainingDivergedError
+from siamevent.errors import CheckpointError, ConfigError, TrainingDivergedError, TrainingError
 from siamevent.io_utils import atomic_write_text
 from siamevent.training.checkpoint import config_differences, load_weights, read_checkpoint, save_checkpoint
 from siamevent.training.config import ExperimentConfig
@@ -194,6 +194,43 @@ def _load_initial_weights(net: nn.Module, config: ExperimentConfig, path: str) -
     load_weights(net, payload["model"], str(path))
 
 
+#: a data-loader worker that delivers no batch for this long is taken as hung; an epoch's first
+#: batch may have to read every training sequence first (about two minutes for the real set)
+LOADER_TIMEOUT_S = 900.0
+
+
+def _opencv_fork_safe() -> None:
+    """Run OpenCV single-threaded in a process that forks data-loader workers.
+
+    OpenCV's thread pool is not fork-safe (opencv/opencv#5150, pytorch/pytorch#45198): a run
+    with procedural pairs hung at an epoch boundary, its forked worker waiting forever inside
+    an OpenCV call on a condition variable of the parent's pool. With no pool in the parent,
+    there is none to inherit.
+    """
+    import cv2
+
+    cv2.setNumThreads(0)
+
+
+def _watched(loader, out_dir: Path):
+    """The loader's batches; a worker that hangs past ``LOADER_TIMEOUT_S`` ends the run with a clear error."""
+    iterator = iter(loader)
+    while True:
+        try:
+            batch = next(iterator)
+        except StopIteration:
+            return
+        except RuntimeError as exc:
+            if "timed out" not in str(exc):
+                raise
+            raise TrainingError(
+                f"{out_dir}: the data-loader worker delivered no batch in {LOADER_TIMEOUT_S:.0f} s (hung); "
+                f"{RESUME_FILE} keeps the last checkpoint: rerun with --resume, or with "
+                "--set train.num_workers=0 to load pairs in the training process"
+            ) from None
+        yield batch
+
+
 TEMPLATE_BACKBONE = "template_backbone."
 
 
@@ -268,6 +305,8 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
     out_dir = Path(out_dir)
     train_cfg = config.train
     prefer_workqueue_threads()
+    if train_cfg.num_workers:
+        _opencv_fork_safe()
     if train_cfg.num_threads:
         torch.set_num_threads(train_cfg.num_threads)
     context = init_distributed(train_cfg.device)
@@ -368,8 +407,9 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
                 loader = torch.utils.data.DataLoader(
                     dataset, batch_sampler=EpochBatches(epoch, steps, train_cfg.batch_size, context, first),
                     collate_fn=collate_pairs, num_workers=train_cfg.num_workers,
+                    timeout=LOADER_TIMEOUT_S if train_cfg.num_workers else 0,
                 )
-                for step_in_epoch, batch in enumerate(loader, start=first):
+                for step_in_epoch, batch in enumerate(_watched(loader, out_dir), start=first):
                     output = model(batch)
                     distill = None
                     if isinstance(output, tuple):
