@@ -13,7 +13,9 @@ Per update at time ``t_k`` it
 
 The template is embedded once, at init: from the target edge initialisation of
 the first frame when a sequence has frames (``edge_init``), otherwise from the
-events in ``(t_0 - template_window_us, t_0]``.
+events in ``(t_0 - template_window_us, t_0]``; weights with a frames template
+(``ModelConfig.template_input="frames"``) take the first frame's crop instead.
+``template_update_rate`` then blends it toward each located update's target region.
 
 Robustness (each covered by tests/test_tracker.py):
 
