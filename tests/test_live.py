@@ -432,6 +432,30 @@ def test_missing_camera_is_a_one_line_error(small_weights, tmp_path, capsys):
 
 
 @needs_dv
+def test_camera_input_tracks_the_camera_the_serial_names(shared_data, small_weights, tmp_path, monkeypatch, capsys):
+    """``camera:SERIAL`` end to end, with dv's own recording reader standing in for the camera
+    (the same input interface; there is no camera here): the serial reaches
+    ``dv.io.camera.open``, the sensor size comes from the device, and the run ends cleanly
+    with one box per processed update when the device stops."""
+    dv = require_dv()
+    path = shared_data.joinpath(*TONIC)
+    opened = []
+
+    def open_camera(*serial):
+        opened.append(serial)
+        return dv.io.MonoCameraRecording(str(path))
+
+    monkeypatch.setattr(dv.io.camera, "open", open_camera)
+    out = tmp_path / "camera.txt"
+    assert main(track_args("camera:DVX-1234", out, INITS[TONIC], 50, small_weights)) == 0
+    assert opened == [("DVX-1234",)]
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["sensor"] == list(read_events(path).sensor_size) and summary["stopped"] == "end of stream"
+    rows = out.read_text().splitlines()
+    assert len(rows) == summary["rows"] > 1 and rows[0] == box_line(tuple(float(v) for v in INITS[TONIC].split(",")))
+
+
+@needs_dv
 def test_replay_errors_are_one_line(tmp_path, capsys):
     assert main(["replay", str(tmp_path / "missing.h5"), "--port", str(free_port())]) == 1
     assert "no such file" in capsys.readouterr().err
