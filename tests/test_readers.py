@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import struct
+import warnings
 
 import h5py
 import numpy as np
@@ -269,3 +270,28 @@ def test_describe_matches_summary_of_full_read(tmp_path):
     info = describe_events(tmp_path / "e.h5", chunk_size=97)
     assert {k: info[k] for k in stream.summary()} == stream.summary()
     assert info["sum_t_minus_first"] == int((stream.t - stream.t[0]).sum())
+
+
+def test_a_cut_event_stream_file_warns_and_keeps_its_whole_events(shared_data, tmp_path):
+    from siamevent.events.formats.eventstream import EVENTS_START, _record_end
+
+    data = (shared_data / "events" / "es" / "faery_dvs.es").read_bytes()
+    whole = read_events(shared_data / "events" / "es" / "faery_dvs.es")
+    (tmp_path / "cut.es").write_bytes(data[:-2])  # inside the last 5-byte event
+    with pytest.warns(TruncatedFileWarning, match="cut.es: the file ends inside an event record"):
+        cut = read_events(tmp_path / "cut.es")
+    assert_same(cut, EventStream(whole.events[:-1], whole.width, whole.height))
+    with pytest.warns(TruncatedFileWarning, match="cut.es"):
+        assert sum(len(c) for c in iter_event_chunks(tmp_path / "cut.es", 10_000)) == len(whole) - 1
+    (tmp_path / "boundary.es").write_bytes(data[:-5])  # a whole event less: nothing to tell
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TruncatedFileWarning)
+        assert len(read_events(tmp_path / "boundary.es")) == len(whole) - 1
+    # the state machines: DVS overflow 0xFF and reset 0xFE stand alone; ATIS 0b111111xx does
+    header = bytes(EVENTS_START)
+    dvs = np.frombuffer(header + bytes([0xFF, 0xFE, 0x10, 1, 0, 2, 0]), dtype=np.uint8)
+    assert _record_end(dvs, EVENTS_START, False) == len(dvs)
+    assert _record_end(dvs[:-1], EVENTS_START, False) > len(dvs) - 1
+    atis = np.frombuffer(header + bytes([0xFD, 0xFC, 0x10, 1, 0, 2, 0]), dtype=np.uint8)
+    assert _record_end(atis, EVENTS_START, True) == len(atis)
+    assert _record_end(atis, EVENTS_START, False) != len(atis)  # 0xFD opens an event in a DVS file

@@ -2,7 +2,11 @@
 
 Every event faery decodes is kept, including the reset burst some ATIS recordings
 start with, because that is what the reference decode counts. faery decodes a
-file cut off mid-record silently up to the cut.
+file cut off mid-record silently up to the cut, so DVS and ATIS files are first
+walked record by record (:func:`ends_inside_a_record`, the state machine of the
+format's specification, github.com/neuromorphic-paris/event_stream): a file that
+ends inside an event warns with ``TruncatedFileWarning``, as the other camera
+formats do.
 """
 
 from __future__ import annotations
@@ -11,11 +15,13 @@ from collections.abc import Iterator
 
 import warnings
 
+import numba as nb
 import numpy as np
 
 from siamevent.events.container import EventStream
 from siamevent.events.formats.common import (
     LibraryMessageWarning,
+    warn_truncated,
     import_optional,
     native_output,
     library_errors,
@@ -25,6 +31,36 @@ from siamevent.events.formats.common import (
 )
 
 MAGIC = b"Event Stream"
+#: Event Stream 2.x: the stream type is byte 15; DVS and ATIS events start after the sensor size, at byte 20
+TYPE_BYTE = 15
+EVENTS_START = 20
+DVS_TYPE, ATIS_TYPE = 1, 2
+#: bytes of one DVS or ATIS event (byte 0 with the time step, then x and y as two bytes each)
+EVENT_BYTES = 5
+
+
+@nb.njit(cache=True, nogil=True)
+def _record_end(data, start, atis):
+    """Where the record walk from ``start`` ends: ``len(data)`` for a whole file, more for a cut one.
+
+    In the idle state a DVS file's 0xFF (overflow) and 0xFE (reset) bytes, and an ATIS file's
+    0b111111xx (overflow, or reset for xx = 00), stand alone; any other byte opens a 5-byte event.
+    """
+    i = start
+    n = len(data)
+    while i < n:
+        byte = data[i]
+        alone = (byte >> 2) == 0b111111 if atis else byte >= 0xFE
+        i += 1 if alone else EVENT_BYTES
+    return i
+
+
+def ends_inside_a_record(path) -> bool:
+    """Whether a DVS or ATIS Event Stream file ends part-way through an event (False for other types)."""
+    data = np.memmap(path, dtype=np.uint8, mode="r")
+    if len(data) <= EVENTS_START or data[TYPE_BYTE] not in (DVS_TYPE, ATIS_TYPE):
+        return False
+    return _record_end(data, EVENTS_START, data[TYPE_BYTE] == ATIS_TYPE) > len(data)
 
 
 def _open(path, width, height):
@@ -33,6 +69,8 @@ def _open(path, width, height):
     with library_errors(path, "faery"):
         decoder = faery.events_stream_from_file(path, file_type="es")
         file_width, file_height = decoder.dimensions()
+    if ends_inside_a_record(path):
+        warn_truncated(path, "the file ends inside an event record")
     return decoder, width or file_width, height or file_height
 
 
