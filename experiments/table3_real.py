@@ -37,49 +37,46 @@ SHIPPED_FAST = REPO_ROOT / "src" / "siamevent" / "weights" / "fast" / "model.pt"
 #: name -> (settings beyond the shared ones, start: "siamfc" = --init-backbone, "scratch", or a checkpoint).
 #: Every variant names its input normalisation: the ``fast`` preset's default changed to "mean"
 #: in session 4, and a variant must mean the same run whenever it is rerun.
+#: the `fast` preset's network since session 4; most variants change one thing of it
+COUNT2_MEAN = ["model.representation=count2", "model.input_norm=mean"]
 VARIANTS = {
     "count1": (["model.input_norm=none", "model.representation=count1"], "siamfc"),
     "count2": (["model.input_norm=none", "model.representation=count2"], "siamfc"),
     "voxel2": (["model.input_norm=none", "model.representation=voxel2"], "siamfc"),
     "est": (["model.input_norm=none", "model.representation=est"], "siamfc"),
-    "count2-mean": (["model.representation=count2", "model.input_norm=mean"], "siamfc"),
+    "count2-mean": (COUNT2_MEAN, "siamfc"),
     # the same run with other pair seeds: how far val success moves with the draw of pairs alone
-    "count2-mean-seed1": (["model.representation=count2", "model.input_norm=mean", "train.seed=1"], "siamfc"),
-    "count2-mean-seed2": (["model.representation=count2", "model.input_norm=mean", "train.seed=2"], "siamfc"),
+    "count2-mean-seed1": ([*COUNT2_MEAN, "train.seed=1"], "siamfc"),
+    "count2-mean-seed2": ([*COUNT2_MEAN, "train.seed=2"], "siamfc"),
     # augmentation: left-right flips of whole pairs, and up to half the search events dropped
-    "count2-mean-aug": (["model.representation=count2", "model.input_norm=mean", "train.pairs.flip_prob=0.5",
+    "count2-mean-aug": ([*COUNT2_MEAN, "train.pairs.flip_prob=0.5",
                          "train.pairs.search_event_dropout=0.5"], "siamfc"),
     "count1-mean": (["model.representation=count1", "model.input_norm=mean"], "siamfc"),
     "count2-log": (["model.representation=count2", "model.input_norm=log"], "siamfc"),
     "count2-scratch": (["model.input_norm=none", "model.representation=count2"], "scratch"),
-    "count2-mean-mix50": (["model.representation=count2", "model.input_norm=mean",
-                           "train.procedural_fraction=0.5"], "siamfc"),
+    "count2-mean-mix50": ([*COUNT2_MEAN, "train.procedural_fraction=0.5"], "siamfc"),
     # twice the width (conv5: 128 channels), so no start from the quarter-width frames network;
     # the response scale halves with the doubled feature count, as the fast preset's comment explains
-    "count2-mean-w05-scratch": (["model.representation=count2", "model.input_norm=mean", "model.width_mult=0.5",
+    "count2-mean-w05-scratch": ([*COUNT2_MEAN, "model.width_mult=0.5",
                                  "model.head_scale=0.005"], "scratch"),
     # trained without the density cap, so validated without it too
     "count2-nocap": (["model.input_norm=none", "model.representation=count2", "train.pairs.max_search_density=0",
                       "val:max_search_density=0"], "siamfc"),
-    "count2-mean-nocap": (["model.representation=count2", "model.input_norm=mean",
-                           "train.pairs.max_search_density=0", "val:max_search_density=0"], "siamfc"),
+    "count2-mean-nocap": ([*COUNT2_MEAN, "train.pairs.max_search_density=0", "val:max_search_density=0"], "siamfc"),
     # the time surface: its values are bounded, so it is tried without normalisation too
     "surface2": (["model.input_norm=none", "model.representation=surface2"], "siamfc"),
     "surface2-mean": (["model.representation=surface2", "model.input_norm=mean"], "siamfc"),
     # the template is the first frame's crop through the frames network's own (frozen) backbone
-    "count2-mean-frametpl": (["model.representation=count2", "model.input_norm=mean",
-                              "model.template_input=frames"], "siamfc"),
+    "count2-mean-frametpl": ([*COUNT2_MEAN, "model.template_input=frames"], "siamfc"),
     # the edge initialisation's sweep floored at 2 px, in the pairs and in the validating tracker
-    "count2-mean-sweep2": (["model.representation=count2", "model.input_norm=mean",
-                            "train.pairs.edge_init_min_shift_px=2", "val:edge_init_min_shift_px=2"], "siamfc"),
-    "count1-mean-sweep2": (["model.representation=count1", "model.input_norm=mean",
-                            "train.pairs.edge_init_min_shift_px=2", "val:edge_init_min_shift_px=2"], "siamfc"),
+    "count2-mean-sweep2": ([*COUNT2_MEAN, "train.pairs.edge_init_min_shift_px=2",
+                            "val:edge_init_min_shift_px=2"], "siamfc"),
     "est-shipped": (["model.input_norm=none", "model.representation=est"], str(SHIPPED_FAST)),
     # distilled from the frames network it starts from (train.distill_from is set to --init-backbone)
     "count2-distill": (["model.input_norm=none", "model.representation=count2", "DISTILL"], "siamfc"),
-    "count2-mean-distill": (["model.representation=count2", "model.input_norm=mean", "DISTILL"], "siamfc"),
+    "count2-mean-distill": ([*COUNT2_MEAN, "DISTILL"], "siamfc"),
     # soft targets: the frames network's response maps on the pair's frame crops
-    "count2-mean-rdistill": (["model.representation=count2", "model.input_norm=mean", "DISTILL",
+    "count2-mean-rdistill": ([*COUNT2_MEAN, "DISTILL",
                               "train.distill_target=response"], "siamfc"),
 }
 DEFAULT_VARIANTS = ("count1", "count2", "voxel2", "est")

@@ -65,3 +65,16 @@ def prefer_workqueue_threads() -> None:
 
     if not os.environ.get("NUMBA_THREADING_LAYER"):
         numba.config.THREADING_LAYER = "workqueue"
+
+
+def opencv_fork_safe() -> None:
+    """Run OpenCV single-threaded in a process that forks workers (data loaders).
+
+    OpenCV's thread pool is not fork-safe (opencv/opencv#5150, pytorch/pytorch#45198): a
+    training run with procedural pairs hung at an epoch boundary, its forked worker waiting
+    forever inside an OpenCV call on a condition variable of the parent's pool. With no pool
+    in the parent, there is none to inherit.
+    """
+    import cv2
+
+    cv2.setNumThreads(0)

@@ -310,8 +310,9 @@ def _reached_bins(kind, low, high, t0, t1, bins, resolution, support_low, suppor
 
 
 @nb.njit(cache=True, nogil=True)
-def _merge_chunks(out, partials, reached, start, stop):
-    """Planes [start, stop) of ``out`` := the sum over chunks of the planes each reached.
+def _merge_chunks(out, partials, reached, start, stop, keep_max):
+    """Planes [start, stop) of ``out`` := the sum (or, with ``keep_max``, the maximum) over
+    chunks of the planes each reached.
 
     Chunk 0 wrote into ``out``, chunk c > 0 into ``partials[c - 1]``; a plane no chunk
     reached is zero, one only a later chunk reached is copied rather than added.
@@ -321,7 +322,9 @@ def _merge_chunks(out, partials, reached, start, stop):
         for c in range(1, reached.shape[0]):
             if not reached[c, channel]:
                 continue
-            if filled:
+            if filled and keep_max:
+                np.maximum(out[channel], partials[c - 1, channel], out[channel])
+            elif filled:
                 out[channel] += partials[c - 1, channel]
             else:
                 out[channel] = partials[c - 1, channel]
@@ -428,9 +431,7 @@ class FastEmbedder:
         n = len(x)
         # a second chunk may cost a zeroing and an adding pass over a whole output-sized partial
         per_chunk = max(MIN_EVENTS_PER_THREAD, self.num_channels * height * width // 2)
-        # a surface keeps the latest value per pixel, so its chunks would need a max merge; one does
-        parts = 1 if self.kind == "surface2" else max(1, min(num_threads(), n // per_chunk))
-        bounds = _split(n, parts)
+        bounds = _split(n, max(1, min(num_threads(), n // per_chunk)))
         # the chunks' time ranges give the default window and, with several chunks, the planes
         # each chunk can reach: time-sorted chunks share only the planes at their boundary
         ranges = []
@@ -464,14 +465,16 @@ class FastEmbedder:
         _run_chunks(kernel, bounds,
                     lambda c, start, stop: (x, y, t, p, start, stop, t0, t1, *extra, reached[c], buffers[c]))
         if len(partials):
+            # a surface keeps each pixel's latest value: its chunks merge by maximum, not sum
+            keep_max = self.kind == "surface2"
             _run_chunks(_merge_chunks, _split(self.num_channels, len(bounds)),
-                        lambda c, start, stop: (out, partials, reached, start, stop))
+                        lambda c, start, stop: (out, partials, reached, start, stop, keep_max))
         return out
 
     def _reached_planes(self, ranges, num_chunks: int, t0: float, t1: float) -> np.ndarray:
         """``reached[c, channel]``: whether chunk c can write that plane, so must zero it first."""
         reached = np.ones((num_chunks, self.num_channels), dtype=np.bool_)
-        if num_chunks == 1 or self.kind in ("count1", "count2"):
+        if num_chunks == 1 or self.kind in ("count1", "count2", "surface2"):
             return reached
         kind = 2 if self.kind == "voxel" else (0 if self.kernel is None else 1)
         resolution, support = (self.kernel.resolution, self._support) if self.kernel is not None else (1, (0, 0))

@@ -78,7 +78,7 @@ class SiamEventTracker(EventTracker):
             branches = OnnxBranches.from_network(self.net, model_config, self.config.num_threads)
         self.embedder = FastEmbedder.from_module(self.net.representation)
         self.num_channels = int(self.net.representation.num_channels)
-        self.frames_template = getattr(model_config, "template_input", "events") == "frames"
+        self.frames_template = model_config.template_input == "frames"
         self.exemplar_size = int(model_config.exemplar_size)
         self.instance_size = int(model_config.instance_size)
         self.locator = SiameseLocator(

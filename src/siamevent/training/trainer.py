@@ -199,19 +199,6 @@ def _load_initial_weights(net: nn.Module, config: ExperimentConfig, path: str) -
 LOADER_TIMEOUT_S = 900.0
 
 
-def _opencv_fork_safe() -> None:
-    """Run OpenCV single-threaded in a process that forks data-loader workers.
-
-    OpenCV's thread pool is not fork-safe (opencv/opencv#5150, pytorch/pytorch#45198): a run
-    with procedural pairs hung at an epoch boundary, its forked worker waiting forever inside
-    an OpenCV call on a condition variable of the parent's pool. With no pool in the parent,
-    there is none to inherit.
-    """
-    import cv2
-
-    cv2.setNumThreads(0)
-
-
 def _watched(loader, out_dir: Path):
     """The loader's batches; a worker that hangs past ``LOADER_TIMEOUT_S`` ends the run with a clear error."""
     iterator = iter(loader)
@@ -300,13 +287,13 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
 
     from siamevent.models import SiamEventNet
 
-    from siamevent.threads import prefer_workqueue_threads
+    from siamevent.threads import opencv_fork_safe, prefer_workqueue_threads
 
     out_dir = Path(out_dir)
     train_cfg = config.train
     prefer_workqueue_threads()
     if train_cfg.num_workers:
-        _opencv_fork_safe()
+        opencv_fork_safe()
     if train_cfg.num_threads:
         torch.set_num_threads(train_cfg.num_threads)
     context = init_distributed(train_cfg.device)

@@ -168,7 +168,31 @@ def rechunk(packets: Iterable[np.ndarray], chunk_size: int) -> Iterator[np.ndarr
         yield np.concatenate(pending)
 
 
-def stream_from_array(events: np.ndarray, width, height, *, sort: bool, source) -> EventStream:
+def stream_from_array(events, width, height, *, sort: bool, source) -> EventStream:
+    """A validated stream of a structured array, or of a dict of arrays, with fields ``x, y, t, p``."""
     return EventStream.from_arrays(
         events["x"], events["y"], events["t"], events["p"], width, height, sort=sort, source=source
     )
+
+
+def complete_sensor_size(width, height, field_chunks) -> tuple[int, int]:
+    """``(width, height)`` with each one not given found as the largest coordinate + 1, in one pass
+    over ``field_chunks()`` (dicts with ``x`` and ``y`` arrays), as a whole-file read infers it."""
+    if width is not None and height is not None:
+        return width, height
+    found_width = found_height = 0
+    for fields in field_chunks():
+        if len(fields["x"]):
+            found_width = max(found_width, int(fields["x"].max()) + 1)
+            found_height = max(found_height, int(fields["y"].max()) + 1)
+    return (found_width if width is None else width), (found_height if height is None else height)
+
+
+def streams_from_fields(path, field_chunks, width, height) -> Iterator[EventStream]:
+    """One validated :class:`EventStream` per chunk of ``x, y, t, p`` fields; one empty stream if there is none."""
+    empty = True
+    for fields in field_chunks:
+        empty = False
+        yield stream_from_array(fields, width, height, sort=False, source=path)
+    if empty:
+        yield EventStream.empty(width or 0, height or 0)

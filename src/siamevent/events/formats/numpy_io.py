@@ -25,7 +25,13 @@ import numpy as np
 
 from siamevent.errors import EventFormatError, SiamEventError
 from siamevent.events.container import EventStream
-from siamevent.events.formats.common import require_magic, short_reason
+from siamevent.events.formats.common import (
+    complete_sensor_size,
+    require_magic,
+    short_reason,
+    stream_from_array,
+    streams_from_fields,
+)
 from siamevent.io_utils import atomic_path
 
 NPY_MAGIC = b"\x93NUMPY"
@@ -45,25 +51,14 @@ def _load(path, handle, kind: str):
 
 
 def _structured(path, array: np.ndarray, width, height, sort) -> EventStream:
-    names = array.dtype.names or ()
-    missing = [f for f in FIELDS if f not in names]
-    if missing:
-        raise EventFormatError(
-            path, f"structured array has fields {list(names)} but lacks {missing}; it needs x, y, t, p"
-        )
-    return EventStream.from_arrays(
-        *(array[f] for f in FIELDS), width=width, height=height, sort=sort, source=path
-    )
+    _fields_of(path, array.dtype)
+    return stream_from_array(array, width, height, sort=sort, source=path)
 
 
 def read_npy(path, *, width=None, height=None, sort=False) -> EventStream:
     require_magic(path, NPY_MAGIC, ".npy")
     with open(path, "rb") as handle:
         array = _load(path, handle, ".npy")
-    if array.dtype.names is None:
-        raise EventFormatError(
-            path, f"holds a plain {array.dtype} array of shape {array.shape}; expected a structured array with x, y, t, p fields"
-        )
     return _structured(path, array.reshape(-1), width, height, sort)
 
 
@@ -144,7 +139,8 @@ def _array_header(path, handle, kind: str) -> tuple[int, np.dtype]:
     version = np.lib.format.read_magic(handle)
     header_readers = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
     if version not in header_readers:
-        raise EventFormatError(path, f"{kind} has format version {version[0]}.{version[1]}; versions 1.0 and 2.0 are read")
+        raise EventFormatError(
+            path, f"{kind} has format version {version[0]}.{version[1]}; versions 1.0 and 2.0 are read")
     shape, _, dtype = header_readers[version](handle)
     if dtype.hasobject:
         raise EventFormatError(path, f"{kind} holds Python objects ({dtype}); only plain numeric arrays are read")
@@ -179,43 +175,26 @@ def _fields_of(path, dtype: np.dtype) -> None:
         )
     missing = [f for f in FIELDS if f not in names]
     if missing:
-        raise EventFormatError(path, f"structured array has fields {list(names)} but lacks {missing}; it needs x, y, t, p")
+        raise EventFormatError(
+            path, f"structured array has fields {list(names)} but lacks {missing}; it needs x, y, t, p")
 
 
-def _sensor_size(chunks: Iterator[dict]) -> tuple[int, int]:
-    width = height = 0
-    for fields in chunks:
-        if len(fields["x"]):
-            width = max(width, int(fields["x"].max()) + 1)
-            height = max(height, int(fields["y"].max()) + 1)
-    return width, height
+def _structured_chunks(path, reader: _RecordReader, chunk_size: int) -> Iterator[np.ndarray]:
+    """The records of a structured array with x, y, t, p fields, ``chunk_size`` at a time."""
+    _fields_of(path, reader.dtype)
+    while reader.left:
+        yield reader.read(chunk_size)
 
 
-def _npy_fields(path, chunk_size: int) -> Iterator[dict]:
+def _npy_records(path, chunk_size: int) -> Iterator[np.ndarray]:
     with open(path, "rb") as handle, _decoding(path, ".npy"):
-        reader = _RecordReader(path, handle, ".npy")
-        _fields_of(path, reader.dtype)
-        while reader.left:
-            records = reader.read(chunk_size)
-            yield {f: records[f] for f in FIELDS}
+        yield from _structured_chunks(path, _RecordReader(path, handle, ".npy"), chunk_size)
 
 
 def iter_npy_chunks(path, chunk_size: int, *, width=None, height=None) -> Iterator[EventStream]:
     require_magic(path, NPY_MAGIC, ".npy")
-    if width is None or height is None:
-        file_width, file_height = _sensor_size(_npy_fields(path, chunk_size))
-        width = file_width if width is None else width
-        height = file_height if height is None else height
-    yield from _streams(path, _npy_fields(path, chunk_size), width, height)
-
-
-def _streams(path, chunks: Iterator[dict], width, height) -> Iterator[EventStream]:
-    empty = True
-    for fields in chunks:
-        empty = False
-        yield EventStream.from_arrays(*(fields[f] for f in FIELDS), width=width, height=height, source=path)
-    if empty:
-        yield EventStream.empty(width or 0, height or 0)
+    width, height = complete_sensor_size(width, height, lambda: _npy_records(path, chunk_size))
+    yield from streams_from_fields(path, _npy_records(path, chunk_size), width, height)
 
 
 def _member(archive: zipfile.ZipFile, name: str) -> str | None:
@@ -245,22 +224,20 @@ def _archive_layout(path, archive: zipfile.ZipFile) -> tuple[list[str] | str, in
     )
 
 
-def _npz_fields(path, members, chunk_size: int) -> Iterator[dict]:
+def _npz_fields(path, members, chunk_size: int) -> Iterator:
+    """Chunks of the archive's events: structured records of its one member, or dicts of x, y, t, p."""
     with ExitStack() as stack, _decoding(path, ".npz member"):
         archive = stack.enter_context(zipfile.ZipFile(path))
+        names = [members] if isinstance(members, str) else members
+        readers = [_RecordReader(path, stack.enter_context(archive.open(m)), f".npz member {m}") for m in names]
         if isinstance(members, str):
-            reader = _RecordReader(path, stack.enter_context(archive.open(members)), f".npz member {members}")
-            _fields_of(path, reader.dtype)
-            while reader.left:
-                records = reader.read(chunk_size)
-                yield {f: records[f] for f in FIELDS}
-            return
-        readers = [_RecordReader(path, stack.enter_context(archive.open(m)), f".npz member {m}") for m in members]
-        counts = {r.count for r in readers}
-        if len(counts) != 1:
-            raise EventFormatError(path, f"arrays x, y, t, p have different lengths {[r.count for r in readers]}")
-        while readers[0].left:
-            yield dict(zip(FIELDS, (r.read(chunk_size) for r in readers)))
+            yield from _structured_chunks(path, readers[0], chunk_size)
+        else:
+            counts = {r.count for r in readers}
+            if len(counts) != 1:
+                raise EventFormatError(path, f"arrays x, y, t, p have different lengths {[r.count for r in readers]}")
+            while readers[0].left:
+                yield dict(zip(FIELDS, (r.read(chunk_size) for r in readers)))
         for reader in readers:  # reading a member to its end checks its CRC
             if reader.handle.read(1):
                 raise EventFormatError(path, f"{reader.kind} holds more bytes than its header declares")
@@ -270,10 +247,7 @@ def iter_npz_chunks(path, chunk_size: int, *, width=None, height=None) -> Iterat
     require_magic(path, NPZ_MAGIC, ".npz (zip)")
     with _decoding(path, ".npz"), zipfile.ZipFile(path) as archive:
         members, file_width, file_height = _archive_layout(path, archive)
-    width = file_width if width is None else width
-    height = file_height if height is None else height
-    if width is None or height is None:
-        found_width, found_height = _sensor_size(_npz_fields(path, members, chunk_size))
-        width = found_width if width is None else width
-        height = found_height if height is None else height
-    yield from _streams(path, _npz_fields(path, members, chunk_size), width, height)
+    width, height = complete_sensor_size(file_width if width is None else width,
+                                         file_height if height is None else height,
+                                         lambda: _npz_fields(path, members, chunk_size))
+    yield from streams_from_fields(path, _npz_fields(path, members, chunk_size), width, height)

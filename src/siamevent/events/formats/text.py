@@ -16,7 +16,6 @@ Seconds are parsed as float64, which is exact to the Âµs for times below 2**51 Â
 
 from __future__ import annotations
 
-import dataclasses
 import re
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -25,7 +24,7 @@ import numpy as np
 
 from siamevent.errors import EventFormatError, quote
 from siamevent.events.container import EventStream
-from siamevent.events.formats.common import warn_truncated
+from siamevent.events.formats.common import complete_sensor_size, streams_from_fields, warn_truncated
 from siamevent.io_utils import atomic_path
 
 TIME_UNIT_SCALE_TO_US = {"s": 1_000_000, "ms": 1_000, "us": 1, "ns": 1e-3}
@@ -251,21 +250,12 @@ def iter_text_chunks(path, chunk_size: int, *, columns=None, t_unit=None, width=
     coordinates, so every chunk carries the size the whole-file read gives.
     """
     layout = _scan(path, columns, t_unit, width, height)
-    if layout.width is None or layout.height is None:
-        found_width = found_height = 0
-        for block in _data_blocks(path, layout, chunk_size):
-            fields = _parse_block(path, block, layout)
-            found_width = max(found_width, int(fields["x"].max()) + 1)
-            found_height = max(found_height, int(fields["y"].max()) + 1)
-        layout = dataclasses.replace(layout, width=layout.width if layout.width is not None else found_width,
-                                     height=layout.height if layout.height is not None else found_height)
-    empty = True
-    for block in _data_blocks(path, layout, chunk_size):
-        empty = False
-        yield EventStream.from_arrays(**_parse_block(path, block, layout), width=layout.width,
-                                      height=layout.height, source=path)
-    if empty:
-        yield EventStream.empty(layout.width or 0, layout.height or 0)
+
+    def fields():
+        return (_parse_block(path, block, layout) for block in _data_blocks(path, layout, chunk_size))
+
+    width, height = complete_sensor_size(layout.width, layout.height, fields)
+    yield from streams_from_fields(path, fields(), width, height)
 
 
 def _format_time(t_us: int, unit: str) -> str:
