@@ -4,8 +4,9 @@ Each embedding runs in one pass over the events. Large inputs are split into
 one chunk per thread: the first chunk accumulates straight into the
 ``(C, H, W)`` output and every other chunk into a private partial of the same
 shape. Each chunk zeroes and writes only the planes its time range can reach,
-and a final pass copies or adds just those planes into the output; time-sorted
-chunks share only the bins at their boundary, so that pass is small. Small
+and a final pass copies or adds just those planes into the output (the time
+surface takes their maximum instead); time-sorted chunks share only the bins
+at their boundary, so that pass is small. Small
 inputs (a tracker's crop) use one chunk and touch no memory beyond the output.
 
 Equality with the modules: the fast paths use the same float64 time
