@@ -39,6 +39,10 @@ SHIPPED_FAST = REPO_ROOT / "src" / "siamevent" / "weights" / "fast" / "model.pt"
 #: in session 4, and a variant must mean the same run whenever it is rerun.
 #: the `fast` preset's network since session 4; most variants change one thing of it
 COUNT2_MEAN = ["model.representation=count2", "model.input_norm=mean"]
+#: pair and validation windows of the leaky integration (decay2): 300 ms, uncapped
+DECAY_WINDOWS = ["train.pairs.search_window_gt_interval=false", "train.pairs.search_window_us=300000",
+                 "train.pairs.max_overlap_us=300000", "train.pairs.max_search_density=0",
+                 "val:window_mode=duration", "val:window_duration_us=300000", "val:max_search_density=0"]
 VARIANTS = {
     "count1": (["model.input_norm=none", "model.representation=count1"], "siamfc"),
     "count2": (["model.input_norm=none", "model.representation=count2"], "siamfc"),
@@ -71,6 +75,9 @@ VARIANTS = {
     # the edge initialisation's sweep floored at 2 px, in the pairs and in the validating tracker
     "count2-mean-sweep2": ([*COUNT2_MEAN, "train.pairs.edge_init_min_shift_px=2",
                             "val:edge_init_min_shift_px=2"], "siamfc"),
+    # the leaky integration over 300 ms windows (three time constants), read at the window's end,
+    # in the pairs and in the validating tracker; no density cap, the decay does its work
+    "decay2-mean": (["model.representation=decay2", "model.input_norm=mean", *DECAY_WINDOWS], "siamfc"),
     "est-shipped": (["model.input_norm=none", "model.representation=est"], str(SHIPPED_FAST)),
     # distilled from the frames network it starts from (train.distill_from is set to --init-backbone)
     "count2-distill": (["model.input_norm=none", "model.representation=count2", "DISTILL"], "siamfc"),

@@ -12,7 +12,7 @@ from typing import Literal
 from siamevent.config import StrictConfig
 from siamevent.errors import ConfigError
 
-Representation = Literal["est", "count1", "count2", "voxel2", "surface2", "frames"]
+Representation = Literal["est", "count1", "count2", "voxel2", "surface2", "decay2", "frames"]
 #: how event crops are scaled before the backbone (frames are never rescaled):
 #: "none" feeds the embedding as it is; "log" feeds log(1 + |v|) with v's sign, which
 #: compresses the dense windows of camera motion; "mean" divides each crop by the mean

@@ -27,7 +27,7 @@ from numba import types
 from numba.extending import overload
 
 from siamevent.errors import ConfigError, EventValidationError
-from siamevent.representations.images import SURFACE_DECAY
+from siamevent.representations.images import DECAY_TAU_US, SURFACE_DECAY
 from siamevent.representations.kernels import KernelTable
 from siamevent.representations.registry import REPRESENTATIONS
 
@@ -282,6 +282,21 @@ def _surface(x, y, t, p, start, stop, t0, t1, decay, planes, buffer):
 
 
 @nb.njit(cache=True, nogil=True)
+def _decay(x, y, t, p, start, stop, t0, t1, tau, planes, buffer):
+    """The leaky integration: per pixel and polarity, the sum of exp(-(t1 - t) / tau) of its events."""
+    _, height, width = buffer.shape
+    _zero_planes(buffer, planes)
+    for i in range(start, stop):
+        column = _grid_index(x[i], width)
+        row = _grid_index(y[i], height)
+        time64 = np.float64(t[i])
+        if column < 0 or row < 0 or not _in_window(time64, t0, t1):
+            continue
+        channel = np.int64(p[i] > 0)
+        buffer[channel, row, column] += np.float32(np.exp(-np.float32(t1 - time64) / np.float32(tau)))
+
+
+@nb.njit(cache=True, nogil=True)
 def _reached_bins(kind, low, high, t0, t1, bins, resolution, support_low, support_high):
     """The bins [first, stop) that events with times in [low, high] can write to.
 
@@ -360,7 +375,8 @@ def _check_out(out, shape) -> np.ndarray:
 
 
 class FastEmbedder:
-    """A reusable fast embedding: ``kind`` is ``"est"``, ``"count1"``, ``"count2"``, ``"voxel"`` or ``"surface2"``.
+    """A reusable fast embedding: ``kind`` is ``"est"``, ``"count1"``, ``"count2"``, ``"voxel"``,
+    ``"surface2"`` or ``"decay2"``.
 
     ``bins`` is EST's bins per polarity or the voxel grid's bins; ``kernel`` is an
     EST kernel table (``None``: the exact trilinear kernel). Build one from a
@@ -368,7 +384,7 @@ class FastEmbedder:
     the trained model holds. Keeps its scratch buffers between calls.
     """
 
-    KINDS = ("est", "count1", "count2", "voxel", "surface2")
+    KINDS = ("est", "count1", "count2", "voxel", "surface2", "decay2")
 
     def __init__(self, kind: str, bins: int = 9, kernel: KernelTable | None = None):
         if kind not in self.KINDS:
@@ -383,7 +399,8 @@ class FastEmbedder:
         self.kind = kind
         self.bins = int(bins)
         self.kernel = kernel
-        self.num_channels = {"est": 2 * self.bins, "count1": 1, "count2": 2, "voxel": self.bins, "surface2": 2}[kind]
+        self.num_channels = {"est": 2 * self.bins, "count1": 1, "count2": 2, "voxel": self.bins, "surface2": 2,
+                             "decay2": 2}[kind]
         self._scratch: np.ndarray | None = None
         if kernel is not None:
             nonzero = np.flatnonzero(kernel.values)
@@ -406,11 +423,14 @@ class FastEmbedder:
     def from_module(cls, module, resolution: int = 256) -> "FastEmbedder":
         """Match a representation module, tabulating an EST's current kernel at ``resolution``."""
         from siamevent.representations.est import EventSpikeTensor
-        from siamevent.representations.images import EventCountImage, PolarityCountImage, PolarityTimeSurface
+        from siamevent.representations.images import (EventCountImage, PolarityCountImage, PolarityDecayImage,
+                                                       PolarityTimeSurface)
         from siamevent.representations.voxel import VoxelGrid
 
         if isinstance(module, PolarityTimeSurface):
             return cls("surface2")
+        if isinstance(module, PolarityDecayImage):
+            return cls("decay2")
         if isinstance(module, EventSpikeTensor):
             return cls("est", module.bins, module.kernel_table(resolution))
         if isinstance(module, VoxelGrid):
@@ -461,6 +481,8 @@ class FastEmbedder:
             kernel, extra = _voxel, (self.bins,)
         elif self.kind == "surface2":
             kernel, extra = _surface, (SURFACE_DECAY,)
+        elif self.kind == "decay2":
+            kernel, extra = _decay, (DECAY_TAU_US,)
         else:
             kernel, extra = _count, (self.kind == "count2",)
         _run_chunks(kernel, bounds,
@@ -475,7 +497,7 @@ class FastEmbedder:
     def _reached_planes(self, ranges, num_chunks: int, t0: float, t1: float) -> np.ndarray:
         """``reached[c, channel]``: whether chunk c can write that plane, so must zero it first."""
         reached = np.ones((num_chunks, self.num_channels), dtype=np.bool_)
-        if num_chunks == 1 or self.kind in ("count1", "count2", "surface2"):
+        if num_chunks == 1 or self.kind in ("count1", "count2", "surface2", "decay2"):
             return reached
         kind = 2 if self.kind == "voxel" else (0 if self.kernel is None else 1)
         resolution, support = (self.kernel.resolution, self._support) if self.kernel is not None else (1, (0, 0))

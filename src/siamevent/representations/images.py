@@ -1,5 +1,5 @@
-"""Event count images (the one- and two-channel images of the paper's embedding ablation)
-and the two-channel time surface."""
+"""Event count images (the one- and two-channel images of the paper's embedding ablation),
+the two-channel time surface and the two-channel leaky integration."""
 
 from __future__ import annotations
 
@@ -46,3 +46,30 @@ class PolarityTimeSurface(EventRepresentation):
     def channel_values(self, batch):
         tau = batch.normalized_time()
         yield batch.on.to(torch.int64), torch.exp(-SURFACE_DECAY * (1.0 - tau))
+
+
+#: time constant of the leaky integration (``decay2``): an event 100 ms old counts e^-1
+DECAY_TAU_US = 100_000.0
+
+
+class PolarityDecayImage(EventRepresentation):
+    """Two channels ``[OFF, ON]``: at each pixel, the sum over its events of
+    ``exp(-(t1 - t) / DECAY_TAU_US)``, ``t1`` the window's end: a leaky integrator of each
+    polarity (Scheerlinck et al., ACCV 2018, without frames), read at the window's end.
+
+    ``ON - OFF`` is the log-brightness change a decaying memory has seen, roughly
+    ``log I(t1)`` minus its recent average: under camera motion that is a high-passed image
+    of the scene, with the target's appearance, where a short window's counts hold only
+    thin bands at its edges. The decay is absolute (not over the window), so windows
+    several time constants long (``TrackerConfig.window_mode="duration"``) read the same
+    integrator whatever their length. ``signed_polarity`` tells ``--init-backbone`` to start
+    conv1 from the frames network's filters with the sign of each polarity, so the frames
+    network first sees ``ON - OFF`` as the image it knows.
+    """
+
+    num_channels = 2
+    signed_polarity = True
+
+    def channel_values(self, batch):
+        age = (batch.span - batch.dt).to(torch.float32)
+        yield batch.on.to(torch.int64), torch.exp(-age / DECAY_TAU_US)

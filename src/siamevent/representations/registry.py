@@ -8,15 +8,16 @@ from typing import Literal
 from siamevent.config import StrictConfig
 from siamevent.errors import ConfigError
 
-REPRESENTATIONS = ("est", "count1", "count2", "voxel2", "surface2")
+REPRESENTATIONS = ("est", "count1", "count2", "voxel2", "surface2", "decay2")
 
 
 def make_representation(name: str, bins: int = 9, *, hidden=(30, 30)):
     """``"est"`` (EST with ``bins`` bins per polarity and MLP ``hidden``), ``"count1"``,
-    ``"count2"``, ``"voxel2"`` (the 2-bin voxel grid) or ``"surface2"`` (the two-polarity
-    time surface); ``bins`` applies to EST only."""
+    ``"count2"``, ``"voxel2"`` (the 2-bin voxel grid), ``"surface2"`` (the two-polarity
+    time surface) or ``"decay2"`` (the two-polarity leaky integration); ``bins`` applies to EST only."""
     from siamevent.representations.est import EventSpikeTensor
-    from siamevent.representations.images import EventCountImage, PolarityCountImage, PolarityTimeSurface
+    from siamevent.representations.images import (EventCountImage, PolarityCountImage, PolarityDecayImage,
+                                                   PolarityTimeSurface)
     from siamevent.representations.voxel import VoxelGrid
 
     if name == "est":
@@ -29,6 +30,8 @@ def make_representation(name: str, bins: int = 9, *, hidden=(30, 30)):
         return VoxelGrid(bins=2)
     if name == "surface2":
         return PolarityTimeSurface()
+    if name == "decay2":
+        return PolarityDecayImage()
     raise ConfigError(f"unknown representation {name!r}; choose one of {list(REPRESENTATIONS)}")
 
 
@@ -36,7 +39,7 @@ def make_representation(name: str, bins: int = 9, *, hidden=(30, 30)):
 class RepresentationConfig(StrictConfig):
     """The representation part of a model config; ``bins`` and ``hidden`` apply to EST."""
 
-    name: Literal["est", "count1", "count2", "voxel2", "surface2"] = "est"
+    name: Literal["est", "count1", "count2", "voxel2", "surface2", "decay2"] = "est"
     bins: int = 9
     hidden: tuple[int, ...] = (30, 30)
 
@@ -45,7 +48,7 @@ class RepresentationConfig(StrictConfig):
 
     @property
     def num_channels(self) -> int:
-        return {"est": 2 * self.bins, "count1": 1, "count2": 2, "voxel2": 2, "surface2": 2}[self.name]
+        return {"est": 2 * self.bins, "count1": 1, "count2": 2, "voxel2": 2, "surface2": 2, "decay2": 2}[self.name]
 
     def __post_init__(self):
         if self.name == "est" and self.bins < 2:

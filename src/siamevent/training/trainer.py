@@ -224,11 +224,13 @@ TEMPLATE_BACKBONE = "template_backbone."
 def _load_backbone(net: nn.Module, path: str) -> list[str]:
     """Copy every tensor of checkpoint ``path`` whose name and shape match ``net``'s; conv1 of
     another input width gets the checkpoint's filters averaged over their input channels,
-    repeated on each of ``net``'s, so any input starts from the same spatial filters.
+    repeated on each of ``net``'s, so any input starts from the same spatial filters (negated
+    on the OFF channel of a ``signed_polarity`` representation such as ``decay2``).
     Returns the names of the tensors left at their fresh initialisation."""
     payload = read_checkpoint(path)
     source = payload["model"]
     state = net.state_dict()
+    signed = bool(getattr(net.representation, "signed_polarity", False))
     kept_fresh = []
     for name, tensor in state.items():
         if name.startswith(TEMPLATE_BACKBONE) and name not in source:
@@ -245,6 +247,8 @@ def _load_backbone(net: nn.Module, path: str) -> list[str]:
               and source[name].shape[0] == tensor.shape[0] and source[name].shape[2:] == tensor.shape[2:]):
             mean_filter = source[name].mean(dim=1, keepdim=True)
             state[name] = mean_filter.expand_as(tensor).clone() / tensor.shape[1] * source[name].shape[1]
+            if signed:  # [OFF, ON] of a signed image: the filters see ON - OFF as the frames network saw an image
+                state[name][:, 0] *= -1.0
         else:
             kept_fresh.append(name)
     net.load_state_dict(state)
