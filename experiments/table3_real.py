@@ -39,10 +39,15 @@ SHIPPED_FAST = REPO_ROOT / "src" / "siamevent" / "weights" / "fast" / "model.pt"
 #: in session 4, and a variant must mean the same run whenever it is rerun.
 #: the `fast` preset's network since session 4; most variants change one thing of it
 COUNT2_MEAN = ["model.representation=count2", "model.input_norm=mean"]
-#: pair and validation windows of the leaky integration (decay2): 300 ms, uncapped
-DECAY_WINDOWS = ["train.pairs.search_window_gt_interval=false", "train.pairs.search_window_us=300000",
-                 "train.pairs.max_overlap_us=300000", "train.pairs.max_search_density=0",
-                 "val:window_mode=duration", "val:window_duration_us=300000", "val:max_search_density=0"]
+
+
+def decay_windows(window_us: int) -> list[str]:
+    """Pair and validation windows of ``window_us`` for the leaky integration (decay2), uncapped."""
+    return ["train.pairs.search_window_gt_interval=false", f"train.pairs.search_window_us={window_us}",
+            f"train.pairs.max_overlap_us={window_us}", "train.pairs.max_search_density=0",
+            "val:window_mode=duration", f"val:window_duration_us={window_us}", "val:max_search_density=0"]
+
+
 VARIANTS = {
     "count1": (["model.input_norm=none", "model.representation=count1"], "siamfc"),
     "count2": (["model.input_norm=none", "model.representation=count2"], "siamfc"),
@@ -75,9 +80,11 @@ VARIANTS = {
     # the edge initialisation's sweep floored at 2 px, in the pairs and in the validating tracker
     "count2-mean-sweep2": ([*COUNT2_MEAN, "train.pairs.edge_init_min_shift_px=2",
                             "val:edge_init_min_shift_px=2"], "siamfc"),
-    # the leaky integration over 300 ms windows (three time constants), read at the window's end,
-    # in the pairs and in the validating tracker; no density cap, the decay does its work
-    "decay2-mean": (["model.representation=decay2", "model.input_norm=mean", *DECAY_WINDOWS], "siamfc"),
+    # the leaky integration over windows of three time constants (100 ms: 300 ms windows), read at
+    # the window's end, in the pairs and in the validating tracker; no density cap, the decay does its work
+    "decay2-mean": (["model.representation=decay2", "model.input_norm=mean", *decay_windows(300_000)], "siamfc"),
+    "decay2-mean-30ms": (["model.representation=decay2", "model.input_norm=mean", "model.decay_us=30000",
+                          *decay_windows(100_000)], "siamfc"),
     "est-shipped": (["model.input_norm=none", "model.representation=est"], str(SHIPPED_FAST)),
     # distilled from the frames network it starts from (train.distill_from is set to --init-backbone)
     "count2-distill": (["model.input_norm=none", "model.representation=count2", "DISTILL"], "siamfc"),

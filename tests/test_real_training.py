@@ -137,6 +137,23 @@ def test_init_backbone_transfers_a_frames_network_into_an_event_network(split_di
             assert torch.equal(tensor, source[name]), name
 
 
+def test_init_backbone_gives_a_signed_representation_the_frames_filters_with_each_polaritys_sign(split_dir, tmp_path):
+    """decay2's [OFF, ON] channels hold a signed image: conv1 starts as the frames filter on ON - OFF."""
+    from siamevent.training.trainer import _load_backbone
+
+    frames_config = tiny_config(split_dir).replace(model=ModelConfig(
+        representation="frames", exemplar_size=95, instance_size=127, width_mult=0.25))
+    torch.manual_seed(4)
+    path = save_checkpoint(tmp_path / "frames.pt", SiamEventNet(frames_config.model), frames_config)
+    counts = SiamEventNet(tiny_config(split_dir).model.replace(representation="count2"))
+    leaky = SiamEventNet(tiny_config(split_dir).model.replace(representation="decay2"))
+    assert _load_backbone(counts, str(path)) == [] and _load_backbone(leaky, str(path)) == []
+    conv1 = "backbone.conv1.0.weight"
+    unsigned, signed = counts.state_dict()[conv1], leaky.state_dict()[conv1]
+    torch.testing.assert_close(signed[:, 1], unsigned[:, 1])
+    torch.testing.assert_close(signed[:, 0], -unsigned[:, 0])
+
+
 def test_a_frames_template_branch_is_trained_frozen_and_tracks_from_the_first_frame(split_dir, tmp_path):
     """template_input='frames': the template is the frame crop through the frames network's own
     backbone (copied whole, kept frozen, BatchNorm included); the search branch learns on events."""

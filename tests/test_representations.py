@@ -343,3 +343,23 @@ def test_time_surface_keeps_each_pixels_latest_event_and_ignores_counts():
     fast = FastEmbedder.from_module(surface)
     table = events.numpy()
     np.testing.assert_allclose(fast(*table.T, 2, 3, 0.0, 100.0), out.numpy(), rtol=1e-6)
+
+
+def test_leaky_integration_sums_each_events_decay_from_the_windows_end():
+    from siamevent.representations.images import DECAY_TAU_US
+
+    decay = make_representation("decay2")
+    # pixel (1, 0): OFF at the window's end and one time constant before it; pixel (2, 1): ON twice
+    t1 = 3 * DECAY_TAU_US
+    events = torch.tensor([[1, 0, t1, 0], [1, 0, t1 - DECAY_TAU_US, 0], [2, 1, t1, 1], [2, 1, t1, 1]],
+                          dtype=torch.float64)
+    out = decay([events], 2, 3, torch.tensor([[0.0, t1]], dtype=torch.float64))[0]
+    assert out[0, 0, 1].item() == pytest.approx(1.0 + np.exp(-1.0))
+    assert out[1, 1, 2].item() == pytest.approx(2.0)  # a sum, unlike the time surface
+    assert int((out > 0).sum()) == 2
+    # the decay is absolute: a window twice as long gives the same values to the same events
+    longer = decay([events], 2, 3, torch.tensor([[-t1, t1]], dtype=torch.float64))[0]
+    torch.testing.assert_close(longer, out)
+    fast = FastEmbedder.from_module(decay)
+    table = events.numpy()
+    np.testing.assert_allclose(fast(*table.T, 2, 3, 0.0, t1), out.numpy(), rtol=1e-6)

@@ -68,6 +68,8 @@ class ModelConfig(StrictConfig):
     head_learnable: bool = True
     input_norm: InputNorm = "none"
     template_input: TemplateInput = "events"
+    #: time constant (us) of the ``decay2`` leaky integration; its windows should span a few
+    decay_us: float = 100_000.0
 
     def __post_init__(self) -> None:
         _check_crop_sizes(self.exemplar_size, self.instance_size)
@@ -80,6 +82,8 @@ class ModelConfig(StrictConfig):
         if self.template_input == "frames" and self.representation == "frames":
             raise ConfigError("ModelConfig.template_input='frames' is for event networks; a frames network's "
                               "template is a frame already")
+        if not self.decay_us > 0:
+            raise ConfigError(f"ModelConfig.decay_us={self.decay_us} must be positive")
         if self.head_scale <= 0:
             raise ConfigError(f"ModelConfig.head_scale={self.head_scale} must be positive")
 

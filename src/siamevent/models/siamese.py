@@ -48,7 +48,8 @@ class SiamEventNet(nn.Module):
         else:
             from siamevent.representations import make_representation
 
-            self.representation = make_representation(self.config.representation, bins=self.config.bins)
+            self.representation = make_representation(self.config.representation, bins=self.config.bins,
+                                                      decay_us=self.config.decay_us)
             in_channels = int(self.representation.num_channels)
         self.in_channels = in_channels
         self.backbone = AlexNetBN(in_channels, width_mult=self.config.width_mult)

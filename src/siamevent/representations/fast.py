@@ -386,7 +386,8 @@ class FastEmbedder:
 
     KINDS = ("est", "count1", "count2", "voxel", "surface2", "decay2")
 
-    def __init__(self, kind: str, bins: int = 9, kernel: KernelTable | None = None):
+    def __init__(self, kind: str, bins: int = 9, kernel: KernelTable | None = None,
+                 decay_us: float = DECAY_TAU_US):
         if kind not in self.KINDS:
             raise ConfigError(f"FastEmbedder: unknown kind {kind!r}; choose one of {list(self.KINDS)}")
         if kernel is not None and kind != "est":
@@ -396,8 +397,11 @@ class FastEmbedder:
         minimum = 2 if kind == "est" else 1
         if kind in ("est", "voxel") and (int(bins) != bins or bins < minimum):
             raise ConfigError(f"FastEmbedder: {kind} needs an integer bins >= {minimum}, got {bins!r}")
+        if not decay_us > 0:
+            raise ConfigError(f"FastEmbedder: decay_us must be positive, got {decay_us!r}")
         self.kind = kind
         self.bins = int(bins)
+        self.decay_us = float(decay_us)
         self.kernel = kernel
         self.num_channels = {"est": 2 * self.bins, "count1": 1, "count2": 2, "voxel": self.bins, "surface2": 2,
                              "decay2": 2}[kind]
@@ -430,7 +434,7 @@ class FastEmbedder:
         if isinstance(module, PolarityTimeSurface):
             return cls("surface2")
         if isinstance(module, PolarityDecayImage):
-            return cls("decay2")
+            return cls("decay2", decay_us=module.tau_us)
         if isinstance(module, EventSpikeTensor):
             return cls("est", module.bins, module.kernel_table(resolution))
         if isinstance(module, VoxelGrid):
@@ -482,7 +486,7 @@ class FastEmbedder:
         elif self.kind == "surface2":
             kernel, extra = _surface, (SURFACE_DECAY,)
         elif self.kind == "decay2":
-            kernel, extra = _decay, (DECAY_TAU_US,)
+            kernel, extra = _decay, (self.decay_us,)
         else:
             kernel, extra = _count, (self.kind == "count2",)
         _run_chunks(kernel, bounds,

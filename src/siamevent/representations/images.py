@@ -48,13 +48,13 @@ class PolarityTimeSurface(EventRepresentation):
         yield batch.on.to(torch.int64), torch.exp(-SURFACE_DECAY * (1.0 - tau))
 
 
-#: time constant of the leaky integration (``decay2``): an event 100 ms old counts e^-1
+#: default time constant of the leaky integration (``decay2``): an event 100 ms old counts e^-1
 DECAY_TAU_US = 100_000.0
 
 
 class PolarityDecayImage(EventRepresentation):
     """Two channels ``[OFF, ON]``: at each pixel, the sum over its events of
-    ``exp(-(t1 - t) / DECAY_TAU_US)``, ``t1`` the window's end: a leaky integrator of each
+    ``exp(-(t1 - t) / tau_us)``, ``t1`` the window's end: a leaky integrator of each
     polarity (Scheerlinck et al., ACCV 2018, without frames), read at the window's end.
 
     ``ON - OFF`` is the log-brightness change a decaying memory has seen, roughly
@@ -70,6 +70,10 @@ class PolarityDecayImage(EventRepresentation):
     num_channels = 2
     signed_polarity = True
 
+    def __init__(self, tau_us: float = DECAY_TAU_US):
+        super().__init__()
+        self.tau_us = float(tau_us)
+
     def channel_values(self, batch):
         age = (batch.span - batch.dt).to(torch.float32)
-        yield batch.on.to(torch.int64), torch.exp(-age / DECAY_TAU_US)
+        yield batch.on.to(torch.int64), torch.exp(-age / self.tau_us)

@@ -11,10 +11,11 @@ from siamevent.errors import ConfigError
 REPRESENTATIONS = ("est", "count1", "count2", "voxel2", "surface2", "decay2")
 
 
-def make_representation(name: str, bins: int = 9, *, hidden=(30, 30)):
+def make_representation(name: str, bins: int = 9, *, hidden=(30, 30), decay_us: float | None = None):
     """``"est"`` (EST with ``bins`` bins per polarity and MLP ``hidden``), ``"count1"``,
     ``"count2"``, ``"voxel2"`` (the 2-bin voxel grid), ``"surface2"`` (the two-polarity
-    time surface) or ``"decay2"`` (the two-polarity leaky integration); ``bins`` applies to EST only."""
+    time surface) or ``"decay2"`` (the two-polarity leaky integration, time constant ``decay_us``,
+    default ``DECAY_TAU_US``); ``bins`` applies to EST only."""
     from siamevent.representations.est import EventSpikeTensor
     from siamevent.representations.images import (EventCountImage, PolarityCountImage, PolarityDecayImage,
                                                    PolarityTimeSurface)
@@ -31,7 +32,7 @@ def make_representation(name: str, bins: int = 9, *, hidden=(30, 30)):
     if name == "surface2":
         return PolarityTimeSurface()
     if name == "decay2":
-        return PolarityDecayImage()
+        return PolarityDecayImage() if decay_us is None else PolarityDecayImage(decay_us)
     raise ConfigError(f"unknown representation {name!r}; choose one of {list(REPRESENTATIONS)}")
 
 
