@@ -13,6 +13,10 @@ replay --speed S`` on a free loopback port and runs the live loop
 * update p99 wall / cpu: an update's wall time against its thread's CPU time (a wide gap: waiting for a core);
 * the replay server's send lag p99 (how late it sent events against their schedule).
 
+Each speed runs once per ``--readers`` entry: the input read in a child process (``process``, the
+default of ``siamevent track dv://...``) and on a thread of the tracking process (``thread``), back
+to back with the same tracker, so the two can be compared within one run.
+
 The init box is the sequence's first GT row, used at the first event; the figures are about speed, not accuracy.
 
     python benchmarks/bench_live.py [--speeds 1 4] [--every-ms 40] [--threads 1] [--work /tmp/bench_live]
@@ -90,6 +94,8 @@ def main() -> None:
     parser.add_argument("--every-ms", type=float, default=40.0, help="update interval on the stream clock (default 40)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads for the tracker (default 1)")
     parser.add_argument("--aedat4", action="store_true", help="write --recording to AEDAT 4 first")
+    parser.add_argument("--readers", nargs="+", choices=["process", "thread"], default=["process", "thread"],
+                        help="where the live input is read, each run in turn per speed (default: both, an A/B)")
     parser.add_argument("--work", default=None, help="folder for the simulated sequence and the AEDAT 4 file")
     args = parser.parse_args()
 
@@ -130,14 +136,14 @@ def main() -> None:
           f"fast preset, {args.threads} torch thread(s); load average {os.getloadavg()[0]:.2f}")
 
     tracker = SiamEventTracker.from_pretrained("fast", num_threads=args.threads)
-    for speed in args.speeds:
+    for speed, reader in [(speed, reader) for speed in args.speeds for reader in args.readers]:
         port = free_port()
         server = replay(recording, port, speed)
-        summary = track_live(f"dv://127.0.0.1:{port}", work / f"live_{speed:g}x.txt", init_box=init,
-                             every_ms=args.every_ms, tracker=tracker)
+        summary = track_live(f"dv://127.0.0.1:{port}", work / f"live_{speed:g}x_{reader}.txt", init_box=init,
+                             every_ms=args.every_ms, tracker=tracker, reader=reader)
         served, _ = server.communicate(timeout=60)
         lag = json.loads(served.strip().splitlines()[-1])["send_lag_p99_ms"]
-        print(f"  {speed:g}x: {summary['updates']} updates, {summary['skipped']} skipped "
+        print(f"  {speed:g}x, {reader} reader: {summary['updates']} updates, {summary['skipped']} skipped "
               f"({summary['skipped_fraction']:.3f}), latency p50 {summary['latency_p50_ms']} ms / "
               f"p99 {summary['latency_p99_ms']} ms / max {summary['latency_max_ms']} ms, {summary['fps']} fps "
               f"(compute {summary['compute_fps']} fps), update p99 wall {summary['update_wall_p99_ms']} ms / "

@@ -312,13 +312,14 @@ def test_replay_sends_an_aedat4_files_own_stores_event_for_event(shared_data):
 
 
 @needs_dv
-@pytest.mark.parametrize("recording", [RPG, TONIC], ids=["rpg", "tonic"])
-def test_live_at_1x_equals_the_file_run(recording, shared_data, small_weights, tmp_path):
+@pytest.mark.parametrize("recording,reader", [(RPG, "process"), (TONIC, "process"), (TONIC, "thread")],
+                         ids=["rpg", "tonic", "tonic-thread-reader"])
+def test_live_at_1x_equals_the_file_run(recording, reader, shared_data, small_weights, tmp_path):
     path = shared_data.joinpath(*recording)
     port = free_port()
     replay = start_replay(path, port)
     live = Process(cli(*track_args(f"dv://{LOOPBACK}:{port}", tmp_path / "live.txt", INITS[recording], 50,
-                                   small_weights, "--json-lines")))
+                                   small_weights, "--json-lines", "--live-reader", reader)))
     rc, lines, err = live.finish()
     assert rc == 0, err
     summary = last_json(lines)
@@ -439,16 +440,17 @@ def test_camera_input_tracks_the_camera_the_serial_names(shared_data, small_weig
     with one box per processed update when the device stops."""
     dv = require_dv()
     path = shared_data.joinpath(*TONIC)
-    opened = []
+    opened = tmp_path / "opened.txt"  # a file: the camera is opened in the live reader's child process
 
     def open_camera(*serial):
-        opened.append(serial)
+        with open(opened, "a") as log:
+            log.write(",".join(serial) + "\n")
         return dv.io.MonoCameraRecording(str(path))
 
     monkeypatch.setattr(dv.io.camera, "open", open_camera)
     out = tmp_path / "camera.txt"
     assert main(track_args("camera:DVX-1234", out, INITS[TONIC], 50, small_weights)) == 0
-    assert opened == [("DVX-1234",)]
+    assert opened.read_text().splitlines() == ["DVX-1234"]
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["sensor"] == list(read_events(path).sensor_size) and summary["stopped"] == "end of stream"
     rows = out.read_text().splitlines()
@@ -463,3 +465,51 @@ def test_replay_errors_are_one_line(tmp_path, capsys):
     assert "--port must be in 1-65535" in capsys.readouterr().err
     assert main(["replay", str(tmp_path / "missing.h5"), "--port", "7", "--speed", "0"]) == 1
     assert "--speed must be a positive number" in capsys.readouterr().err
+
+
+@needs_dv
+def test_a_gathering_source_decodes_several_packets_as_one_batch_event_for_event(shared_data):
+    """DvInputSource.gather_s (what the child reader sets): fewer, larger batches, the same events."""
+    from siamevent.live.sources import DvInputSource
+
+    dv = require_dv()
+    path = shared_data.joinpath(*TONIC)
+
+    def batches(gather_s):
+        source = DvInputSource(dv.io.MonoCameraRecording(str(path)), "recording")
+        source.gather_s = gather_s
+        polled = []
+        while (batch := source.poll()) is not None:
+            polled.append(batch.events)
+        return polled
+
+    single, gathered = batches(0.0), batches(10.0)
+    assert len(gathered) < len(single) and len(single) > 1
+    np.testing.assert_array_equal(np.concatenate(gathered), np.concatenate(single))
+    np.testing.assert_array_equal(np.concatenate(single), read_events(path).events)
+
+
+@needs_dv
+def test_the_child_reader_delivers_the_whole_stream_and_stops_its_process(shared_data):
+    from siamevent.live.child_reader import ChildReader, EndOfStream
+
+    path = shared_data.joinpath(*TONIC)
+    port = free_port()
+    replay = start_replay(path, port)
+    with ChildReader(f"dv://{LOOPBACK}:{port}") as reader:
+        assert (reader.width, reader.height) == read_events(path).sensor_size
+        parts, arrivals, deadline = [], [], time.monotonic() + 30
+        while time.monotonic() < deadline:
+            items = reader.take(0.2)
+            if items and items[-1] is EndOfStream:
+                items = items[:-1]
+                parts += [batch.events for batch, _ in items]
+                break
+            parts += [batch.events for batch, _ in items]
+            arrivals += [arrival for _, arrival in items]
+        assert reader.take(0.0) == []  # after the end: nothing more, and no error for the finished child
+        process = reader._process
+    assert not process.is_alive()
+    assert replay.finish()[0] == 0
+    np.testing.assert_array_equal(np.concatenate(parts), read_events(path).events)
+    assert arrivals == sorted(arrivals) and arrivals[-1] <= time.monotonic()

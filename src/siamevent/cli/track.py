@@ -54,6 +54,9 @@ def register(subparsers) -> None:
                         help="live input: print {t_us, box, latency_ms, skipped} as JSON per update")
     parser.add_argument("--duration-s", type=float, default=None, metavar="S",
                         help="live input: stop after S seconds (default: at the end of the stream or Ctrl-C)")
+    parser.add_argument("--live-reader", choices=["process", "thread"], default=None,
+                        help="live input: read the stream in a child process (default: decoding never holds "
+                             "the tracker's GIL) or on a thread of the tracking process")
     parser.set_defaults(func=run)
 
 

@@ -13,10 +13,12 @@ __all__ = ["is_live_input", "reject_live_options", "run_live_input"]
 
 
 def reject_live_options(args: argparse.Namespace) -> None:
-    """``--json-lines`` and ``--duration-s`` mean nothing for a file: a one-line error rather than silence."""
-    if args.json_lines or args.duration_s is not None:
+    """``--json-lines``, ``--duration-s`` and ``--live-reader`` mean nothing for a file: a one-line error
+    rather than silence."""
+    if args.json_lines or args.duration_s is not None or args.live_reader is not None:
         raise TrackingError(
-            f"{args.input}: --json-lines and --duration-s apply to live inputs (dv://HOST:PORT, camera[:SERIAL]) only"
+            f"{args.input}: --json-lines, --duration-s and --live-reader apply to live inputs "
+            "(dv://HOST:PORT, camera[:SERIAL]) only"
         )
 
 
@@ -45,7 +47,8 @@ def run_live_input(args: argparse.Namespace, make_tracker) -> int:
     # (siamevent replay) would otherwise queue events while the weights load.
     tracker = make_tracker()
     summary = track_live(args.input, args.out, init_box=args.init, every_ms=args.every_ms, tracker=tracker,
-                         json_lines=sys.stdout if args.json_lines else None, duration_s=args.duration_s)
+                         json_lines=sys.stdout if args.json_lines else None, duration_s=args.duration_s,
+                         reader=args.live_reader or "process")
     print(f"{summary['updates']} updates ({summary['skipped']} skipped), latency p50 {summary['latency_p50_ms']} ms "
           f"/ p99 {summary['latency_p99_ms']} ms, {summary['fps']} fps -> {summary['out']} "
           f"(stopped: {summary['stopped']})", flush=True)

@@ -19,12 +19,14 @@ update at ``T`` with the default ``since_last`` windows, those after ``T``
 
 Latency is wall-clock time from an update's due time to its box being written and
 flushed. The due time is when the batch that completed the window arrived (stamped
-by the reader thread as it received it, so time spent waiting behind another update
-counts), or when the end of the stream was seen.
+by the reader as it received it, so time spent waiting behind another update
+counts; the child-process reader stamps a batch with its first packet's arrival),
+or when the end of the stream was seen.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import queue
 import signal
@@ -37,6 +39,7 @@ import numpy as np
 
 from siamevent.errors import TrackingError
 from siamevent.events.container import EventStream, empty_events
+from siamevent.live.child_reader import ChildReader, EndOfStream
 from siamevent.live.sources import EventSource
 from siamevent.threads import prefer_workqueue_threads
 
@@ -130,9 +133,6 @@ def trim_buffer(buffer: EventBuffer, tracker, t_done: int, step_us: int) -> None
         buffer.discard_through(t_done)
 
 
-class _End:
-    """The reader thread's marker: the source has ended."""
-
 
 class BatchFeed:
     """Reads the source on a thread and stamps each batch with its arrival time (``time.monotonic``)."""
@@ -164,7 +164,7 @@ class BatchFeed:
                     # the stream closed; take what it had delivered before closing
                     while (batch := self._source.poll()) is not None:
                         self._queue.put((batch, time.monotonic()))
-                    self._queue.put(_End)
+                    self._queue.put(EndOfStream)
                     return
         except BaseException as exc:  # handed to the main thread, which raises it
             self._queue.put(exc)
@@ -281,7 +281,9 @@ def run_live(source: EventSource, tracker, init_box, every_ms: float, out, *,
     ended_at = None
     started = time.monotonic()
 
-    with open(out, "w", encoding="utf-8") as handle, StopSignals() as signals, BatchFeed(source) as feed:
+    # a ChildReader is its own feed (its child process is the reader); any other source gets a thread
+    feed_context = contextlib.nullcontext(source) if isinstance(source, ChildReader) else BatchFeed(source)
+    with open(out, "w", encoding="utf-8") as handle, StopSignals() as signals, feed_context as feed:
 
         def write_row(t_us: int, box, due_wall: float, skipped: int) -> float:
             handle.write(box_line(box) + "\n")
@@ -305,7 +307,7 @@ def run_live(source: EventSource, tracker, init_box, every_ms: float, out, *,
                 break
             pending = due_k > done_k
             for item in feed.take(0.0 if pending or ended_at is not None else IDLE_WAIT_S):
-                if item is _End:
+                if item is EndOfStream:
                     ended_at = time.monotonic()
                     continue
                 batch, arrival = item
@@ -370,9 +372,18 @@ def warm_up(tracker, updates: int = 3) -> None:
         tracker.update(tracker.window(stream, k * step, (k + 1) * step), (k + 1) * step)
 
 
+#: where track_live reads the input: "process" (a child process, the default) or "thread"
+READERS = ("process", "thread")
+
+
 def track_live(spec: str, out, *, init_box, every_ms: float, tracker, json_lines: TextIO | None = None,
-               duration_s: float | None = None) -> dict:
-    """Open the live input ``spec`` (``dv://HOST:PORT`` or ``camera[:SERIAL]``) and :func:`run_live` on it."""
+               duration_s: float | None = None, reader: str = "process") -> dict:
+    """Open the live input ``spec`` (``dv://HOST:PORT`` or ``camera[:SERIAL]``) and :func:`run_live` on it.
+
+    ``reader="process"`` reads it in a child process (:mod:`siamevent.live.child_reader`), so
+    decoding packets never holds the GIL the tracker needs; ``"thread"`` reads it on a thread
+    of this process, as :func:`run_live` does for a source object.
+    """
     from siamevent.live.sources import open_source
     from siamevent.geometry import check_init_box
 
@@ -381,8 +392,10 @@ def track_live(spec: str, out, *, init_box, every_ms: float, tracker, json_lines
     if every_ms is None:
         raise TrackingError(f"{spec}: pass --every-ms N (a live stream has no timestamps file)")
     every_ms_to_us(every_ms)
+    if reader not in READERS:
+        raise TrackingError(f"reader must be one of {list(READERS)}, got {reader!r}")
     prefer_workqueue_threads()
     warm_up(tracker)
-    with open_source(spec) as source:
+    with (ChildReader(spec) if reader == "process" else open_source(spec)) as source:
         check_init_box(init_box, source.width, source.height)
         return run_live(source, tracker, init_box, every_ms, out, json_lines=json_lines, duration_s=duration_s)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import ipaddress
 import os
 import socket
+import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -146,7 +147,14 @@ class EventSource(ABC):
 
 
 class DvInputSource(EventSource):
-    """Any dv-processing input with an event stream: ``NetworkReader`` or a camera."""
+    """Any dv-processing input with an event stream: ``NetworkReader`` or a camera.
+
+    With ``gather_s > 0`` one :meth:`poll` also takes the packets that follow for up to that
+    long and decodes them as one batch (a stream of many small packets costs a decode each).
+    """
+
+    #: seconds one poll keeps taking further packets into its batch (0: one packet a poll)
+    gather_s: float = 0.0
 
     def __init__(self, dv_input, name: str):
         super().__init__()
@@ -165,6 +173,17 @@ class DvInputSource(EventSource):
         store = self._input.getNextEventBatch()
         if store is None:
             return None
+        deadline = time.monotonic() + self.gather_s
+        while self.gather_s > 0 and time.monotonic() < deadline:
+            more = self._input.getNextEventBatch()
+            if more is None:
+                break
+            try:
+                store.add(more)  # shallow: the packets' memory is shared, not copied
+            except IndexError:  # dv refuses a store that starts before this one ends
+                raise EventValidationError(
+                    f"time goes backwards between received batches ({store.getHighestTime()} -> "
+                    f"{more.getLowestTime()} us)", self.name) from None
         return events_from_dv(store, self.width, self.height, self.name)
 
     def is_running(self) -> bool:

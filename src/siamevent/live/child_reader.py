@@ -1,0 +1,157 @@
+"""Read a live input in a child process, so that decoding it never competes with tracking for the GIL.
+
+A DV network stream arrives in tens of thousands of small packets a second (a 2.1 M
+events/s replay: 27 k packets/s of about 50 events). Decoding each packet is a short
+burst of Python work; on a thread of the tracking process every burst takes the GIL,
+and every torch or numba call of an update that released it must wait to take it back.
+On this 2-core machine that doubled an update's median wall time and made its p99 4.4×
+its CPU time (docs/performance.md, "Live tracking"). Here the source is opened and read
+in a child process, which gathers the packets of a millisecond into one dv store before
+decoding it (one decode instead of dozens: 17 us a packet before, 2.4 us after, on this
+machine) and sends the tracking process that batch, stamped no later than the arrival of its
+first packet (``time.monotonic``, one clock for the whole machine), so a latency measured
+from that stamp is never shorter than the true one.
+
+The child is forked where the platform can (so it inherits the parent's state, test
+doubles included), else spawned. It ignores SIGINT (the parent handles Ctrl-C and stops
+it), and it exits by itself when its parent is gone.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import queue
+import signal
+import time
+
+import numpy as np
+
+from siamevent.events.container import EventStream
+from siamevent.live import LiveStreamError
+
+#: how long the child gathers packets into one batch (``DvInputSource.gather_s``)
+BATCH_S = 0.001
+#: how long the child sleeps when the source has nothing new
+POLL_S = 0.001
+#: how long the parent waits for the child to open the source
+OPEN_TIMEOUT_S = 30.0
+
+
+class EndOfStream:
+    """The marker a reader queues after the last batch of a stream that ended (never instantiated)."""
+
+
+def _portable(exc: BaseException) -> BaseException:
+    """``exc`` if it survives pickling, else a :class:`LiveStreamError` with its message."""
+    import pickle
+
+    try:
+        pickle.loads(pickle.dumps(exc))
+        return exc
+    except Exception:
+        return LiveStreamError(str(exc) or type(exc).__name__)
+
+
+def _read(spec: str, out: "multiprocessing.Queue", stop, parent_pid: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    from siamevent.live.sources import open_source
+
+    try:
+        source = open_source(spec)
+    except BaseException as exc:
+        out.put(_portable(exc))
+        return
+    try:
+        out.put(("ready", source.name, source.width, source.height))
+        source.gather_s = BATCH_S
+        while not stop.is_set() and os.getppid() == parent_pid:
+            # stamped before the call: the batch's first packet cannot have arrived earlier than
+            # the previous call, and this is never later than its arrival
+            arrival = time.monotonic()
+            batch = source.poll()
+            if batch is not None:
+                out.put((batch.events, arrival))
+            elif source.is_running():
+                stop.wait(POLL_S)
+            else:
+                # the stream closed; send what it had delivered before closing
+                while (batch := source.poll()) is not None:
+                    out.put((batch.events, time.monotonic()))
+                out.put(EndOfStream)
+                return
+    except BaseException as exc:
+        out.put(_portable(exc))
+    finally:
+        source.close()
+
+
+class ChildReader:
+    """A live input (``dv://HOST:PORT`` or ``camera[:SERIAL]``) read in a child process.
+
+    ``name``, ``width`` and ``height`` come from the opened source, as with
+    :class:`~siamevent.live.sources.EventSource`; opening errors are raised here, in the
+    parent. Use as a context manager, then :meth:`take` as :class:`~siamevent.live.loop.BatchFeed`'s.
+    """
+
+    def __init__(self, spec: str):
+        methods = multiprocessing.get_all_start_methods()
+        context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+        self._queue = context.Queue()
+        self._stop = context.Event()
+        self._process = context.Process(target=_read, args=(spec, self._queue, self._stop, os.getpid()),
+                                        name="siamevent-live-reader", daemon=True)
+        self._process.start()
+        first = self._get(OPEN_TIMEOUT_S, f"{spec}: the reader did not open the source within {OPEN_TIMEOUT_S:g} s")
+        if isinstance(first, BaseException):
+            self.close()
+            raise first
+        _, self.name, self.width, self.height = first
+        self._ended = False
+
+    def _get(self, timeout: float, message: str):
+        try:
+            return self._queue.get(timeout=timeout)
+        except queue.Empty:
+            self.close()
+            raise LiveStreamError(message) from None
+
+    def take(self, wait_s: float) -> list:
+        """Everything that has arrived: ``(EventStream, arrival)`` pairs and, at the end, :class:`EndOfStream`;
+        waits up to ``wait_s`` for the first item. A reader that died raises :class:`LiveStreamError`."""
+        items = []
+        try:
+            items.append(self._queue.get(timeout=wait_s) if wait_s > 0 else self._queue.get_nowait())
+            while True:
+                items.append(self._queue.get_nowait())
+        except queue.Empty:
+            if not items and not self._ended and not self._process.is_alive() and self._queue.empty():
+                raise LiveStreamError(f"the live reader process died (exit code {self._process.exitcode})") from None
+        taken = []
+        for item in items:
+            if isinstance(item, BaseException):
+                raise item
+            if item is EndOfStream:
+                self._ended = True
+                taken.append(EndOfStream)
+            else:
+                events, arrival = item
+                taken.append((EventStream(events, self.width, self.height), arrival))
+        return taken
+
+    def close(self) -> None:
+        """Stop the child and wait for it (terminate it if it hangs)."""
+        self._stop.set()
+        self._process.join(timeout=5.0)
+        if self._process.is_alive():
+            self._process.terminate()
+            self._process.join(timeout=5.0)
+        self._queue.close()
+        self._queue.cancel_join_thread()
+
+    def __enter__(self) -> "ChildReader":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
