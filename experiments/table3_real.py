@@ -83,6 +83,10 @@ VARIANTS = {
     # the leaky integration over windows of three time constants (100 ms: 300 ms windows), read at
     # the window's end, in the pairs and in the validating tracker; no density cap, the decay does its work
     "decay2-mean": (["model.representation=decay2", "model.input_norm=mean", *decay_windows(300_000)], "siamfc"),
+    # the leaky integration's search against the first frame's crop through a frames backbone of its own,
+    # trained too: the reconstruction looks like an image, so match it against one
+    "decay2-mean-frametpl": (["model.representation=decay2", "model.input_norm=mean", "model.template_input=frames",
+                              "train.train_template_backbone=true", *decay_windows(300_000)], "siamfc"),
     "decay2-mean-30ms": (["model.representation=decay2", "model.input_norm=mean", "model.decay_us=30000",
                           *decay_windows(100_000)], "siamfc"),
     "est-shipped": (["model.input_norm=none", "model.representation=est"], str(SHIPPED_FAST)),

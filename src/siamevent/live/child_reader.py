@@ -23,6 +23,7 @@ import multiprocessing
 import os
 import queue
 import signal
+import sys
 import time
 
 import numpy as np
@@ -34,6 +35,10 @@ from siamevent.live import LiveStreamError
 BATCH_S = 0.001
 #: how long the child sleeps when the source has nothing new
 POLL_S = 0.001
+#: the child's GIL switch interval (Python's default: 5 ms)
+SWITCH_INTERVAL_S = 0.0002
+#: how long :meth:`ChildReader.take` waits for more while what it took is older than the call
+CATCH_UP_S = 0.002
 #: how long the parent waits for the child to open the source
 OPEN_TIMEOUT_S = 30.0
 
@@ -56,6 +61,9 @@ def _portable(exc: BaseException) -> BaseException:
 def _read(spec: str, out: "multiprocessing.Queue", stop, parent_pid: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    # The queue's feeder thread writes the batches to the pipe; with the default 5 ms switch
+    # interval it waits that long for the GIL behind a busy reading loop, and batches pile up.
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     from siamevent.live.sources import open_source
 
     try:
@@ -120,11 +128,16 @@ class ChildReader:
     def take(self, wait_s: float) -> list:
         """Everything that has arrived: ``(EventStream, arrival)`` pairs and, at the end, :class:`EndOfStream`;
         waits up to ``wait_s`` for the first item. A reader that died raises :class:`LiveStreamError`."""
+        started = time.monotonic()
         items = []
         try:
             items.append(self._queue.get(timeout=wait_s) if wait_s > 0 else self._queue.get_nowait())
             while True:
-                items.append(self._queue.get_nowait())
+                # The pipe holds only 64 KB, so an empty pipe does not mean the child has nothing
+                # more: while the batches are older than this call, wait briefly for the next.
+                last = items[-1]
+                stale = isinstance(last, tuple) and last[1] < started
+                items.append(self._queue.get(timeout=CATCH_UP_S) if stale else self._queue.get_nowait())
         except queue.Empty:
             if not items and not self._ended and not self._process.is_alive() and self._queue.empty():
                 raise LiveStreamError(f"the live reader process died (exit code {self._process.exitcode})") from None
