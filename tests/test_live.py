@@ -513,3 +513,33 @@ def test_the_child_reader_delivers_the_whole_stream_and_stops_its_process(shared
     assert replay.finish()[0] == 0
     np.testing.assert_array_equal(np.concatenate(parts), read_events(path).events)
     assert arrivals == sorted(arrivals) and arrivals[-1] <= time.monotonic()
+
+
+@needs_dv
+def test_the_child_reader_exits_when_its_parent_is_killed(shared_data):
+    """kill -9 of the tracking process leaves no reader behind: the child sees it has been orphaned."""
+    path = shared_data.joinpath(*TONIC)
+    port = free_port()
+    replay = start_replay(path, port, "--loop")
+    script = ("import sys, time\nfrom siamevent.live.child_reader import ChildReader\n"
+              f"reader = ChildReader('dv://{LOOPBACK}:{port}')\nprint(reader._process.pid, flush=True)\ntime.sleep(120)\n")
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        child = int(parent.stdout.readline())
+        time.sleep(1.0)
+        parent.kill()
+        parent.wait(timeout=10)
+        deadline, state = time.monotonic() + 15, "running"
+        while time.monotonic() < deadline:
+            try:
+                with open(f"/proc/{child}/status") as status:
+                    state = status.read().split("State:")[1].split()[0]
+            except FileNotFoundError:
+                state = "gone"
+            if state in ("gone", "Z"):  # exited (a zombie until whoever adopted it reaps it)
+                break
+            time.sleep(0.2)
+        assert state in ("gone", "Z"), f"the reader process {child} is still {state}"
+    finally:
+        parent.kill()
+        replay.stop()

@@ -4,13 +4,14 @@ A DV network stream arrives in tens of thousands of small packets a second (a 2.
 events/s replay: 27 k packets/s of about 50 events). Decoding each packet is a short
 burst of Python work; on a thread of the tracking process every burst takes the GIL,
 and every torch or numba call of an update that released it must wait to take it back.
-On this 2-core machine that doubled an update's median wall time and made its p99 4.4×
-its CPU time (docs/performance.md, "Live tracking"). Here the source is opened and read
+On this 2-core machine an update's p99 wall time was then 5× its CPU time, and a quarter
+of the due updates were skipped (``benchmarks/bench_live.py``, whose runs compare both
+readers; docs/performance.md, "Live tracking"). Here the source is opened and read
 in a child process, which gathers the packets of a millisecond into one dv store before
 decoding it (one decode instead of dozens: 17 us a packet before, 2.4 us after, on this
-machine) and sends the tracking process that batch, stamped no later than the arrival of its
-first packet (``time.monotonic``, one clock for the whole machine), so a latency measured
-from that stamp is never shorter than the true one.
+machine) and sends the tracking process that batch, stamped with the time the reader asked
+for it (``time.monotonic``, one clock for the whole machine): the thread reader stamped a
+batch once decoded, so later.
 
 The child is forked where the platform can (so it inherits the parent's state, test
 doubles included), else spawned. It ignores SIGINT (the parent handles Ctrl-C and stops
@@ -74,9 +75,15 @@ def _read(spec: str, out: "multiprocessing.Queue", stop, parent_pid: int) -> Non
     try:
         out.put(("ready", source.name, source.width, source.height))
         source.gather_s = BATCH_S
-        while not stop.is_set() and os.getppid() == parent_pid:
-            # stamped before the call: the batch's first packet cannot have arrived earlier than
-            # the previous call, and this is never later than its arrival
+        while not stop.is_set():
+            if os.getppid() != parent_pid:
+                # nobody reads the queue any more (the child holds its read end too, so
+                # writes would block at exit instead of failing): leave without flushing it
+                out.cancel_join_thread()
+                return
+            # stamped as the reader asks: the packets of the batch arrived since the previous ask
+            # (at most a poll interval before this stamp, more only while the reader was busy)
+            # or arrive while it gathers (after the stamp)
             arrival = time.monotonic()
             batch = source.poll()
             if batch is not None:

@@ -20,7 +20,7 @@ update at ``T`` with the default ``since_last`` windows, those after ``T``
 Latency is wall-clock time from an update's due time to its box being written and
 flushed. The due time is when the batch that completed the window arrived (stamped
 by the reader as it received it, so time spent waiting behind another update
-counts; the child-process reader stamps a batch with its first packet's arrival),
+counts; the child-process reader stamps a batch when it asks the source for it),
 or when the end of the stream was seen.
 """
 
