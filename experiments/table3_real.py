@@ -83,6 +83,9 @@ VARIANTS = {
     # the leaky integration over windows of three time constants (100 ms: 300 ms windows), read at
     # the window's end, in the pairs and in the validating tracker; no density cap, the decay does its work
     "decay2-mean": (["model.representation=decay2", "model.input_norm=mean", *decay_windows(300_000)], "siamfc"),
+    # search events warped to the window's end along the sharpest global motion (contrast maximisation)
+    "count2-mean-mc": ([*COUNT2_MEAN, "train.pairs.motion_compensation=true", "val:motion_compensation=true"],
+                       "siamfc"),
     # the leaky integration's search against the first frame's crop through a frames backbone of its own,
     # trained too: the reconstruction looks like an image, so match it against one
     "decay2-mean-frametpl": (["model.representation=decay2", "model.input_norm=mean", "model.template_input=frames",

@@ -51,6 +51,10 @@ class TrackerConfig(StrictConfig):
     #: floor (pixels) under the edge initialisation's sweep of 0.01 (w + h): the
     #: network must have been trained with the same (``PairConfig.edge_init_min_shift_px``)
     edge_init_min_shift_px: float = 0.0
+    #: warp each search window's events to its end along the global motion that sharpens them
+    #: most (contrast maximisation, :mod:`siamevent.motion`); the network must have been trained
+    #: so (``PairConfig.motion_compensation``)
+    motion_compensation: bool = False
     window_mode: Literal["since_last", "duration", "count"] = "since_last"
     #: cap on the search region's event density (events per pixel); 0 = no cap. When the
     #: window holds more, only its latest events up to the cap are embedded (the edge

@@ -42,6 +42,7 @@ from siamevent.crops import crop_region_events, resample, sampling_grid
 from siamevent.errors import TrackingError
 from siamevent.events import EventStream
 from siamevent.geometry import check_box, density_cut, search_region_size, target_region_size
+from siamevent.motion import compensate_motion
 from siamevent.tracking.base import EventTracker, TrackResult, check_timestamps
 from siamevent.tracking.config import TrackerConfig, tracker_preset
 from siamevent.tracking.edge_detector import EdgeDetector, region_mask
@@ -251,9 +252,11 @@ class SiamEventTracker(EventTracker):
         """``(S, C, I, I)`` search crops around the current centre, one per scale."""
         sw, sh = search_size
         sizes = [(sw * scale, sh * scale) for scale in self.locator.scales]
-        return self.embed_regions(events, self._center, sizes, self.instance_size, t0, t1)
+        return self.embed_regions(events, self._center, sizes, self.instance_size, t0, t1,
+                                  compensate=self.config.motion_compensation)
 
-    def embed_regions(self, events: EventStream, center, sizes, out_size: int, t0: int, t1: int) -> np.ndarray:
+    def embed_regions(self, events: EventStream, center, sizes, out_size: int, t0: int, t1: int, *,
+                      compensate: bool = False) -> np.ndarray:
         """``(len(sizes), C, out, out)`` crops of nested regions centred on ``center``.
 
         The events are embedded once, on the grid of the largest region, and
@@ -269,6 +272,8 @@ class SiamEventTracker(EventTracker):
         region = crop_region_events(events, cx, cy, largest_w, largest_h, out_size, t0=t0, t1=t1)
         if region.grid_width == 0 or region.grid_height == 0:
             return np.zeros((len(sizes), self.num_channels, out_size, out_size), dtype=np.float32)
+        if compensate:
+            region = compensate_motion(region, t1)
         grid = self.embedder(region.x, region.y, region.t, region.p,
                              region.grid_height, region.grid_width, t0, t1)
         points = np.stack([

@@ -90,6 +90,9 @@ class PairConfig(StrictConfig):
     #: floor (pixels) under the edge initialisation's virtual-camera sweep of 0.01 (w + h);
     #: 0 is the paper's sweep. Match ``TrackerConfig.edge_init_min_shift_px`` at test time
     edge_init_min_shift_px: float = 0.0
+    #: warp the search events to the window's end along the global motion that sharpens them
+    #: most (:mod:`siamevent.motion`), after the density cap; match ``TrackerConfig.motion_compensation``
+    motion_compensation: bool = False
     #: sequence-directory sources: simulate the edge initialisation of every valid GT row of a
     #: sequence when it is first read (about 5 ms a row), so that no training step pays for it
     #: later; the pairs are the same either way

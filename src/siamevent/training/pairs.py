@@ -26,6 +26,7 @@ from siamevent.crops import RegionEvents, crop_image, crop_region_events, region
 from siamevent.errors import SequenceError
 from siamevent.events import EventStream
 from siamevent.geometry import density_cut, pixels_in_region, search_region_size, target_region_size
+from siamevent.motion import compensate_motion
 from siamevent.training.config import ExperimentConfig
 
 #: tries to find a pair with at least ``min_events`` events in both crops before taking the last
@@ -297,6 +298,8 @@ class PairSampler:
                 template = crop_region_events(track.events, *z_region, exemplar, t0=z_window[0], t1=t2)
             search = crop_region_events(track.events, *x_region, instance, t0=search_from, t1=t4)
             search, x_window = self._cap_density(search, x_window)
+            if self.pairs.motion_compensation:
+                search = compensate_motion(search, x_window[1])
             if self.distill:
                 return TrainingPair(template, search, z_window, x_window, track.name,
                                     template_image=_image_crop(track.frame(template_row), z_region, exemplar),
