@@ -90,6 +90,10 @@ VARIANTS = {
     # trained too: the reconstruction looks like an image, so match it against one
     "decay2-mean-frametpl": (["model.representation=decay2", "model.input_norm=mean", "model.template_input=frames",
                               "train.train_template_backbone=true", *decay_windows(300_000)], "siamfc"),
+    # the edge initialisation swept 3 px at least, over 300 ms: a template integrated like the search
+    "decay2-mean-sweep3": (["model.representation=decay2", "model.input_norm=mean", *decay_windows(300_000),
+                            "train.pairs.template_window_us=300000", "train.pairs.edge_init_min_shift_px=3",
+                            "val:template_window_us=300000", "val:edge_init_min_shift_px=3"], "siamfc"),
     "decay2-mean-30ms": (["model.representation=decay2", "model.input_norm=mean", "model.decay_us=30000",
                           *decay_windows(100_000)], "siamfc"),
     "est-shipped": (["model.input_norm=none", "model.representation=est"], str(SHIPPED_FAST)),
