@@ -83,6 +83,8 @@ VARIANTS = {
     # the leaky integration over windows of three time constants (100 ms: 300 ms windows), read at
     # the window's end, in the pairs and in the validating tracker; no density cap, the decay does its work
     "decay2-mean": (["model.representation=decay2", "model.input_norm=mean", *decay_windows(300_000)], "siamfc"),
+    # a fifth of the pairs negative: the search region away from the target, every cell background
+    "count2-mean-neg20": ([*COUNT2_MEAN, "train.pairs.negative_fraction=0.2"], "siamfc"),
     # search events warped to the window's end along the sharpest global motion (contrast maximisation)
     "count2-mean-mc": ([*COUNT2_MEAN, "train.pairs.motion_compensation=true", "val:motion_compensation=true"],
                        "siamfc"),

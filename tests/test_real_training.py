@@ -439,6 +439,43 @@ def test_flip_and_search_event_dropout_augment_pairs_and_nothing_else(split_dir)
         tiny_config(split_dir, pairs={"flip_prob": 1.5})
 
 
+def test_negative_pairs_search_away_from_the_target_and_label_every_cell_background(split_dir):
+    from siamevent.training.losses import balanced_logistic_loss
+    from siamevent.training.pairs import collate_pairs
+
+    pairs = {"edge_init": False, "search_window_gt_interval": True, "max_gap_us": 10 * ROW_US, "min_events": 1,
+             "negative_fraction": 0.5}
+    sampler = PairSampler(tiny_config(split_dir, data_split="train", pairs=pairs))
+    drawn = [sampler.pair(0, index) for index in range(16)]
+    negatives = [p for p in drawn if p.negative]
+    assert 0 < len(negatives) < len(drawn)
+    batch = collate_pairs(drawn[:4])
+    assert batch["negatives"] == [p.negative for p in drawn[:4]]
+    responses = torch.zeros(2, 1, 15, 15)
+    responses[:, :, 7, 7] = 5.0  # a confident peak at the centre of both maps
+    positive_only = balanced_logistic_loss(responses, 3.0)
+    with_negative = balanced_logistic_loss(responses, 3.0, [False, True])
+    assert with_negative > positive_only  # the second map's centre peak is now a false alarm
+    with pytest.raises(ConfigError, match="negative_fraction"):
+        tiny_config(split_dir, pairs={"negative_fraction": 1.0})
+
+
+def test_a_negative_region_never_overlaps_the_target():
+    from siamevent.training.pairs import _region_without
+
+    rng = np.random.default_rng(0)
+    box = (100.0, 60.0, 20.0, 30.0)
+    for _ in range(200):
+        region = _region_without(box, (0.0, 0.0, 80.0, 90.0), 320, 180, rng)
+        if region is None:
+            continue
+        cx, cy, rw, rh = region
+        apart_x = abs(cx - 110.0) > (rw + 20.0) / 2
+        apart_y = abs(cy - 75.0) > (rh + 30.0) / 2
+        assert apart_x or apart_y
+    assert _region_without(box, (0.0, 0.0, 640.0, 360.0), 320, 180, rng) is None  # no room on this sensor
+
+
 def test_a_hung_loader_worker_ends_training_with_a_resumable_error(split_dir, tmp_path, monkeypatch):
     import time as time_module
 

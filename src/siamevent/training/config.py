@@ -104,6 +104,10 @@ class PairConfig(StrictConfig):
     search_event_dropout: float = 0.0
     #: (augmentation) probability that a pair's two crops are mirrored left-right together
     flip_prob: float = 0.0
+    #: fraction of negative pairs: the search region, of the same size, centred where it does
+    #: not hold the target (same window), with every response cell labelled background
+    #: (DaSiamRPN's distractor-aware training); 0 = off
+    negative_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("template_window_us", "search_window_us", "max_gap_us"):
@@ -124,6 +128,8 @@ class PairConfig(StrictConfig):
             raise ConfigError(f"PairConfig.search_event_dropout={self.search_event_dropout} must lie in [0, 1)")
         if not 0.0 <= self.flip_prob <= 1.0:
             raise ConfigError(f"PairConfig.flip_prob={self.flip_prob} must lie in [0, 1]")
+        if not 0.0 <= self.negative_fraction < 1.0:
+            raise ConfigError(f"PairConfig.negative_fraction={self.negative_fraction} must lie in [0, 1)")
         if self.max_overlap_us < 0:
             raise ConfigError(f"PairConfig.max_overlap_us={self.max_overlap_us} must be >= 0")
         if not 0 <= self.max_stretch < 1:

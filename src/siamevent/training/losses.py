@@ -41,10 +41,14 @@ def balanced_weights(labels: torch.Tensor) -> torch.Tensor:
     return weights / weights.sum()
 
 
-def balanced_logistic_loss(responses: torch.Tensor, radius: float = 3.0) -> torch.Tensor:
-    """Loss of responses ``(B, 1, R, R)`` whose target sits at the centre of every map."""
+def balanced_logistic_loss(responses: torch.Tensor, radius: float = 3.0, negatives=None) -> torch.Tensor:
+    """Loss of responses ``(B, 1, R, R)`` whose target sits at the centre of every map, except the
+    samples flagged in ``negatives`` (negative pairs), whose every cell is background."""
     labels = response_labels(responses.shape[-1], radius).to(responses.device, responses.dtype)
     labels = labels.expand_as(responses)
+    if negatives is not None and any(negatives):
+        positive = torch.tensor([not n for n in negatives], device=responses.device, dtype=responses.dtype)
+        labels = labels * positive.view(-1, 1, 1, 1)
     return F.binary_cross_entropy_with_logits(responses, labels, balanced_weights(labels), reduction="sum")
 
 

@@ -51,6 +51,9 @@ class TrainingPair:
     search_image: np.ndarray | None = None
     #: (augmentation) mirror both crops left-right once embedded (``PairConfig.flip_prob``)
     flip: bool = False
+    #: the search region does not hold the target: every response cell is background
+    #: (``PairConfig.negative_fraction``)
+    negative: bool = False
 
 
 @dataclass
@@ -275,6 +278,11 @@ class PairSampler:
         exemplar, instance = self.model.exemplar_size, self.model.instance_size
         z_region = self._augmented_region(track.boxes[template_row], exemplar, False, rng)
         x_region = self._augmented_region(track.boxes[search_row], instance, True, rng)
+        negative = False
+        if self.pairs.negative_fraction > 0 and rng.random() < self.pairs.negative_fraction:
+            away = _region_without(track.boxes[search_row], x_region, track.events.width, track.events.height, rng)
+            if away is not None:
+                x_region, negative = away, True
         t2, t4 = int(track.timestamps_us[template_row]), int(track.timestamps_us[search_row])
         z_window = (t2 - self.pairs.template_window_us, t2)
         if self.pairs.search_window_gt_interval:
@@ -303,8 +311,9 @@ class PairSampler:
             if self.distill:
                 return TrainingPair(template, search, z_window, x_window, track.name,
                                     template_image=_image_crop(track.frame(template_row), z_region, exemplar),
-                                    search_image=_image_crop(track.frame(search_row), x_region, instance))
-        return TrainingPair(template, search, z_window, x_window, track.name)
+                                    search_image=_image_crop(track.frame(search_row), x_region, instance),
+                                    negative=negative)
+        return TrainingPair(template, search, z_window, x_window, track.name, negative=negative)
 
     def precompute_edge_init(self, track: Track) -> None:
         """Simulate the edge initialisation of every valid row of ``track`` now (``precompute_edge_init``)."""
@@ -368,6 +377,21 @@ class PairSampler:
         return all(len(crop) >= self.pairs.min_events for crop in regions)
 
 
+#: draws of a negative pair's search centre before the pair stays positive
+NEGATIVE_DRAWS = 20
+
+
+def _region_without(box, region, width: int, height: int, rng: np.random.Generator):
+    """``region``'s size centred on the sensor where it does not overlap ``box``, or None."""
+    x, y, w, h = (float(v) for v in box)
+    _, _, rw, rh = region
+    for _ in range(NEGATIVE_DRAWS):
+        cx, cy = rng.uniform(0.0, width), rng.uniform(0.0, height)
+        if abs(cx - (x + w / 2.0)) > (rw + w) / 2.0 or abs(cy - (y + h / 2.0)) > (rh + h) / 2.0:
+            return cx, cy, rw, rh
+    return None
+
+
 def _image_crop(frame: np.ndarray | None, region, out_size: int) -> np.ndarray:
     if frame is None:
         raise SequenceError("representation='frames' needs frames: a generated scene or a sequence with frames/")
@@ -407,6 +431,7 @@ def collate_pairs(pairs: list[TrainingPair]) -> dict:
         "search_windows": [p.search_window for p in pairs],
         "sequences": [p.sequence for p in pairs],
         "flips": [p.flip for p in pairs],
+        "negatives": [p.negative for p in pairs],
     }
     for key in ("template", "search"):
         crops = [getattr(p, key) for p in pairs]

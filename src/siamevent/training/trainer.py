@@ -405,7 +405,7 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
                     distill = None
                     if isinstance(output, tuple):
                         output, distill = output
-                    logistic = balanced_logistic_loss(output, train_cfg.label_radius)
+                    logistic = balanced_logistic_loss(output, train_cfg.label_radius, batch.get("negatives"))
                     loss = logistic if distill is None else logistic + train_cfg.distill_weight * distill
                     # The log's "loss" is the logistic loss alone, comparable across runs with and
                     # without distillation (whose term is logged as "distill").
