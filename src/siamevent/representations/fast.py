@@ -200,6 +200,17 @@ def _est_trilinear(x, y, t, p, start, stop, t0, t1, bins, planes, buffer):
 
 
 @nb.njit(cache=True, nogil=True)
+def _event_cell(x, y, t, i, width, height, t0, t1):
+    """``(row, column, time)`` of event ``i``; row -1 when it falls off the grid or outside the window."""
+    column = _grid_index(x[i], width)
+    row = _grid_index(y[i], height)
+    time64 = np.float64(t[i])
+    if column < 0 or row < 0 or not _in_window(time64, t0, t1):
+        return -1, -1, time64
+    return row, column, time64
+
+
+@nb.njit(cache=True, nogil=True)
 def _est_table(x, y, t, p, start, stop, t0, t1, bins, table, resolution, support_low, support_high,
                planes, buffer):
     _, height, width = buffer.shape
@@ -207,10 +218,8 @@ def _est_table(x, y, t, p, start, stop, t0, t1, bins, table, resolution, support
     nodes_per_unit = (bins - 1) * resolution
     inverse_span = _inverse_span(t0, t1)
     for i in range(start, stop):
-        column = _grid_index(x[i], width)
-        row = _grid_index(y[i], height)
-        time64 = np.float64(t[i])
-        if column < 0 or row < 0 or not _in_window(time64, t0, t1):
+        row, column, time64 = _event_cell(x, y, t, i, width, height, t0, t1)
+        if row < 0:
             continue
         time = _normalised_time(time64, t0, inverse_span)
         node, frac = _table_position(time, nodes_per_unit)
@@ -234,10 +243,8 @@ def _voxel(x, y, t, p, start, stop, t0, t1, bins, planes, buffer):
     _zero_planes(buffer, planes)
     span = t1 - t0
     for i in range(start, stop):
-        column = _grid_index(x[i], width)
-        row = _grid_index(y[i], height)
-        time64 = np.float64(t[i])
-        if column < 0 or row < 0 or not _in_window(time64, t0, t1):
+        row, column, time64 = _event_cell(x, y, t, i, width, height, t0, t1)
+        if row < 0:
             continue
         scaled = _voxel_scaled(time64, t0, span, bins)
         if scaled >= bins:
@@ -255,9 +262,8 @@ def _count(x, y, t, p, start, stop, t0, t1, by_polarity, planes, buffer):
     _, height, width = buffer.shape
     _zero_planes(buffer, planes)
     for i in range(start, stop):
-        column = _grid_index(x[i], width)
-        row = _grid_index(y[i], height)
-        if column < 0 or row < 0 or not _in_window(np.float64(t[i]), t0, t1):
+        row, column, _ = _event_cell(x, y, t, i, width, height, t0, t1)
+        if row < 0:
             continue
         channel = np.int64(p[i] > 0) if by_polarity else 0
         buffer[channel, row, column] += np.float32(1.0)
@@ -270,10 +276,8 @@ def _surface(x, y, t, p, start, stop, t0, t1, decay, planes, buffer):
     _zero_planes(buffer, planes)
     inverse_span = _inverse_span(t0, t1)
     for i in range(start, stop):
-        column = _grid_index(x[i], width)
-        row = _grid_index(y[i], height)
-        time64 = np.float64(t[i])
-        if column < 0 or row < 0 or not _in_window(time64, t0, t1):
+        row, column, time64 = _event_cell(x, y, t, i, width, height, t0, t1)
+        if row < 0:
             continue
         value = np.float32(np.exp(-decay * (1.0 - (time64 - t0) * inverse_span)))
         channel = np.int64(p[i] > 0)
@@ -287,10 +291,8 @@ def _decay(x, y, t, p, start, stop, t0, t1, tau, planes, buffer):
     _, height, width = buffer.shape
     _zero_planes(buffer, planes)
     for i in range(start, stop):
-        column = _grid_index(x[i], width)
-        row = _grid_index(y[i], height)
-        time64 = np.float64(t[i])
-        if column < 0 or row < 0 or not _in_window(time64, t0, t1):
+        row, column, time64 = _event_cell(x, y, t, i, width, height, t0, t1)
+        if row < 0:
             continue
         channel = np.int64(p[i] > 0)
         buffer[channel, row, column] += np.float32(np.exp(-np.float32(t1 - time64) / np.float32(tau)))
