@@ -85,9 +85,13 @@ VARIANTS = {
     "decay2-mean": (["model.representation=decay2", "model.input_norm=mean", *decay_windows(300_000)], "siamfc"),
     # a fifth of the pairs negative: the search region away from the target, every cell background
     "count2-mean-neg20": ([*COUNT2_MEAN, "train.pairs.negative_fraction=0.2"], "siamfc"),
+    "count2-mean-neg20-seed1": ([*COUNT2_MEAN, "train.pairs.negative_fraction=0.2", "train.seed=1"], "siamfc"),
+    "count2-mean-neg40": ([*COUNT2_MEAN, "train.pairs.negative_fraction=0.4"], "siamfc"),
     # search events warped to the window's end along the sharpest global motion (contrast maximisation)
     "count2-mean-mc": ([*COUNT2_MEAN, "train.pairs.motion_compensation=true", "val:motion_compensation=true"],
                        "siamfc"),
+    "count2-mean-mc-seed1": ([*COUNT2_MEAN, "train.pairs.motion_compensation=true", "val:motion_compensation=true",
+                              "train.seed=1"], "siamfc"),
     # the leaky integration's search against the first frame's crop through a frames backbone of its own,
     # trained too: the reconstruction looks like an image, so match it against one
     "decay2-mean-frametpl": (["model.representation=decay2", "model.input_norm=mean", "model.template_input=frames",
