@@ -19,7 +19,7 @@ to back with the same tracker, so the two can be compared within one run.
 
 The init box is the sequence's first GT row, used at the first event; the figures are about speed, not accuracy.
 
-    python benchmarks/bench_live.py [--speeds 1 4] [--every-ms 40] [--threads 1] [--work /tmp/bench_live]
+    python benchmarks/bench_live.py [--speeds 1 4] [--every-ms 40] [--threads 1] [--backend torch|onnx] [--work /tmp/bench_live]
     python benchmarks/bench_live.py --recording REC.aedat4 --init x,y,w,h
     python benchmarks/bench_live.py --recording SEQ/events.h5 --init x,y,w,h --aedat4
 
@@ -92,8 +92,10 @@ def main() -> None:
     parser.add_argument("--init", default=None, metavar="x,y,w,h", help="init box (needed with --recording)")
     parser.add_argument("--speeds", nargs="+", type=float, default=[1.0, 4.0])
     parser.add_argument("--every-ms", type=float, default=40.0, help="update interval on the stream clock (default 40)")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads for the tracker (default 1)")
+    parser.add_argument("--threads", type=int, default=1, help="network threads for the tracker, torch or onnxruntime (default 1)")
     parser.add_argument("--aedat4", action="store_true", help="write --recording to AEDAT 4 first")
+    parser.add_argument("--backend", choices=["torch", "onnx"], default="torch",
+                        help="the tracker's network backend (default torch; onnx: onnxruntime, about half the CPU)")
     parser.add_argument("--readers", nargs="+", choices=["process", "thread"], default=["process", "thread"],
                         help="where the live input is read, each run in turn per speed (default: both, an A/B)")
     parser.add_argument("--work", default=None, help="folder for the simulated sequence and the AEDAT 4 file")
@@ -133,9 +135,9 @@ def main() -> None:
     duration_s = (stream.t_last - stream.t_first) / 1e6
     print(f"recording {origin}: {len(stream)} events, {stream.width}x{stream.height}, {duration_s:.2f} s, "
           f"{len(stream) / duration_s / 1e6:.3f} M ev/s; init {init}; every {args.every_ms:g} ms; "
-          f"fast preset, {args.threads} torch thread(s); load average {os.getloadavg()[0]:.2f}")
+          f"fast preset, {args.backend} backend, {args.threads} thread(s); load average {os.getloadavg()[0]:.2f}")
 
-    tracker = SiamEventTracker.from_pretrained("fast", num_threads=args.threads)
+    tracker = SiamEventTracker.from_pretrained("fast", num_threads=args.threads, backend=args.backend)
     for speed, reader in [(speed, reader) for speed in args.speeds for reader in args.readers]:
         port = free_port()
         server = replay(recording, port, speed)
