@@ -369,6 +369,7 @@ def test_at_20x_the_tracker_skips_but_latency_stays_bounded(shared_data, small_w
     summary = last_json(lines)
     assert summary["stopped"] == "duration" and summary["updates"] > 0
     assert summary["skipped"] > 0  # due every 0.25 ms of wall time: more than any tracker does
+    assert err.strip().splitlines()[-1].startswith("hint: the tracker fell behind")  # torch, the default backend
     latencies = [json.loads(line)["latency_ms"] for line in lines if line.startswith('{"t_us"')]
     assert len(latencies) == summary["rows"]
     # bounded: an unbounded backlog would grow through the run instead

@@ -52,6 +52,9 @@ def run_live_input(args: argparse.Namespace, make_tracker) -> int:
     print(f"{summary['updates']} updates ({summary['skipped']} skipped), latency p50 {summary['latency_p50_ms']} ms "
           f"/ p99 {summary['latency_p99_ms']} ms, {summary['fps']} fps -> {summary['out']} "
           f"(stopped: {summary['stopped']})", flush=True)
+    if summary["skipped"] and getattr(args, "backend", None) == "torch":
+        # onnxruntime needs about half torch's CPU for the fast network (docs/performance.md, "Live tracking")
+        print("hint: the tracker fell behind the stream; --backend onnx makes each update cheaper", file=sys.stderr)
     if args.json:
         print(json.dumps(summary), flush=True)
     return 0
