@@ -50,8 +50,9 @@ def test_replayed_updates_match_the_pipeline_updates():
     stream = simulate_frames(frames, ts)
     live = tracker()
     calls = record_search_tensors(live)
-    pipeline = timed_updates(live, stream, boxes[0], ts)
-    assert len(calls) == len(ts) - 1 and len(pipeline.wall_s) == len(ts) - 1 - WARMUP_UPDATES
+    # init at frame 1: frame 0's events lie before it, so the template is built at init
+    pipeline = timed_updates(live, stream, boxes[1], ts[1:])
+    assert len(calls) == len(ts) - 2 and len(pipeline.wall_s) == len(ts) - 2 - WARMUP_UPDATES
     replay = timed_calls(live.locator.locate, calls)
     assert len(replay.wall_s) == len(pipeline.wall_s)
     assert "fps" in replay.row("replay")

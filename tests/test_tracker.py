@@ -474,3 +474,26 @@ def test_an_ensemble_averages_its_members_responses(tmp_path, square):
     other = ModelConfig(representation="count1", exemplar_size=87, instance_size=127, width_mult=0.25)
     with pytest.raises(TrackingError, match="differs from member 0 in representation"):
         EnsembleBranches([SiamEventNet(SMALL_MODEL), SiamEventNet(other)], [SMALL_MODEL, other])
+
+
+def test_a_stream_tracked_from_its_first_event_takes_its_template_from_the_first_window():
+    """An event file or live stream initialised at its first event has nothing before the init time:
+    the template waits for the first window that shows the target, and the box stays put until then."""
+    stream, boxes, stamps = moving_square(num_steps=8)
+    late = EventStream(stream.events[stream.events["t"] > 0], stream.width, stream.height)  # nothing at or before t=0
+    tracker = make_tracker()
+    rows = list(tracker.track(late, boxes[0], stamps))
+    assert tracker.template_deferred and tracker.locator.has_template
+    assert rows[1][1] == rows[0][1]  # the first update built the template and kept the box
+    result = tracker.collect(iter(rows), template="events")
+    assert result.info["template"] == "first_window"
+    # with events before the init time the template is built at init, as before
+    tracker = make_tracker()
+    list(tracker.track(stream, boxes[0], stamps))
+    assert not tracker.template_deferred
+    # a stream that never shows the target keeps the init box, and says it had no template
+    empty_region = EventStream(late.events[late.events["x"] > 120], late.width, late.height)
+    tracker = make_tracker()
+    rows = list(tracker.track(empty_region, boxes[0], stamps))
+    assert all(box == rows[0][1] for _, box, _ in rows)
+    assert tracker.collect(iter(rows)).info["template"] == "none"

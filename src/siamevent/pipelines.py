@@ -100,6 +100,9 @@ def track_input(
         "seconds": round(seconds, 4),
         "fps": round(len(result.boxes) / seconds, 2) if seconds > 0 else None,
         "out": str(out),
+        # what built the template: edge_init, events, first_window (none before the init time showed
+        # the target), none (no window did), or frame
+        "template": result.info.get("template"),
     }
     gt = None
     if sequence is not None and np.array_equal(result.timestamps_us, sequence.timestamps_us):

@@ -13,7 +13,9 @@ Per update at time ``t_k`` it
 
 The template is embedded once, at init: from the target edge initialisation of
 the first frame when a sequence has frames (``edge_init``), otherwise from the
-events in ``(t_0 - template_window_us, t_0]``; weights with a frames template
+events in ``(t_0 - template_window_us, t_0]``, or, when those do not show the target
+(an event file or a live stream tracked from its first event), from the first update's
+window that does (the box stays put until then); weights with a frames template
 (``ModelConfig.template_input="frames"``) take the first frame's crop instead.
 ``template_update_rate`` then blends it toward each located update's target region.
 
@@ -45,7 +47,7 @@ from siamevent.geometry import check_box, density_cut, search_region_size, targe
 from siamevent.motion import compensate_motion
 from siamevent.tracking.base import EventTracker, TrackResult, check_timestamps
 from siamevent.tracking.config import TrackerConfig, tracker_preset
-from siamevent.tracking.edge_detector import EdgeDetector, region_mask
+from siamevent.tracking.edge_detector import EdgeDetector, count_region_events, region_mask
 from siamevent.tracking.siamese_core import SiameseLocator, clamp_state
 
 class SiamEventTracker(EventTracker):
@@ -91,6 +93,8 @@ class SiamEventTracker(EventTracker):
         self._size = None
         self._sensor = None
         self._t_last = None
+        self._template_pending = False
+        self.template_deferred = False
         self.num_updates = 0
         self.num_skipped = 0
         self.num_held = 0
@@ -170,9 +174,23 @@ class SiamEventTracker(EventTracker):
         cx, cy, w, h = self._start(box, events.width, events.height, t_us)
         t0, t1 = time_window if time_window is not None else (
             int(t_us) - self.config.template_window_us, int(t_us))
+        if self._too_few_for_a_template(events):
+            # An event file or a live stream tracked from its first event has nothing before the
+            # init time: the template waits for the first window that shows the target.
+            self._template_pending = True
+            return
         rw, rh = target_region_size(w, h)
         template = self.embed_regions(events, (cx, cy), [(rw, rh)], self.exemplar_size, int(t0), int(t1))
         self.locator.set_template(template)
+
+    def _too_few_for_a_template(self, events: EventStream) -> bool:
+        """Whether the target region holds at most the edge detector's threshold of events
+        (``edge_ratio`` x its area, the paper's Eq. 3), whether or not the detector is on."""
+        if len(events) == 0:
+            return True
+        (cx, cy), (w, h) = self._center, self._size
+        rw, rh = target_region_size(w, h)
+        return count_region_events(events, cx, cy, rw, rh) <= self.config.edge_ratio * rw * rh
 
     def init_frame(self, frame: np.ndarray, box, t_us: int) -> None:
         """Take the template from the ``frame`` crop around ``box`` (weights with a frames template)."""
@@ -198,6 +216,8 @@ class SiamEventTracker(EventTracker):
                                    self.config.min_target_size)
         self._center, self._size = (cx, cy), (w, h)
         self._t_last = int(t_us)
+        self._template_pending = False
+        self.template_deferred = False
         self.num_updates = 0
         self.num_skipped = 0
         self.num_held = 0
@@ -215,6 +235,8 @@ class SiamEventTracker(EventTracker):
         t0 = self._window_start(events, t_us)
         self._t_last = t_us
         self.num_updates += 1
+        if self._template_pending:
+            return self._take_template(events, t0, t_us)
         if len(events) == 0 or (
             self.edge_detector is not None and self.edge_detector.is_static(events, self._center, self._size)
         ):
@@ -232,6 +254,21 @@ class SiamEventTracker(EventTracker):
             template = self.embed_regions(events, self._center, [target_region_size(*self._size)],
                                           self.exemplar_size, t0, t_us)
             self.locator.blend_template(template, self.config.template_update_rate)
+        return self.box
+
+    def _take_template(self, events: EventStream, t0: int, t_us: int) -> tuple[float, float, float, float]:
+        """The deferred template: from this window's events around the init box, once they show it.
+
+        The box stays where it was (this window is the template); until a window holds enough
+        events in the target region, updates keep the box and count as skipped.
+        """
+        if self._too_few_for_a_template(events):
+            self.num_skipped += 1
+            return self.box
+        rw, rh = target_region_size(*self._size)
+        self.locator.set_template(self.embed_regions(events, self._center, [(rw, rh)], self.exemplar_size, t0, t_us))
+        self._template_pending = False
+        self.template_deferred = True
         return self.box
 
     def cap_search_density(self, events: EventStream, search_size, t0: int) -> tuple[EventStream, int]:
@@ -354,5 +391,9 @@ class SiamEventTracker(EventTracker):
     def collect(self, rows, **info) -> TrackResult:
         """Run :meth:`track`'s iterator ``rows`` to the end into a :class:`TrackResult`."""
         rows = list(rows)  # the update counters are final only once the iterator is spent
+        if self.template_deferred or self._template_pending:
+            # the events before the init time did not show the target (info: "first_window"),
+            # and the template came from the first update that did, or never ("none")
+            info = {**info, "template": "first_window" if self.template_deferred else "none"}
         return TrackResult.from_rows(rows, **info, updates=self.num_updates, skipped=self.num_skipped,
                                     held=self.num_held)
