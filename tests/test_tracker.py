@@ -497,3 +497,32 @@ def test_a_stream_tracked_from_its_first_event_takes_its_template_from_the_first
     rows = list(tracker.track(empty_region, boxes[0], stamps))
     assert all(box == rows[0][1] for _, box, _ in rows)
     assert tracker.collect(iter(rows)).info["template"] == "none"
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_backward_scans_give_the_whole_window_rules_exactly(seed):
+    """The edge detector and the density cap scan from the window's end and stop early; their
+    answers equal those of a mask over the whole window (count <= T; density_cut)."""
+    from siamevent.geometry import density_cut, target_region_size
+    from siamevent.tracking.edge_detector import EdgeDetector, count_region_events, edge_threshold, region_mask
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(0, 3000))
+    stream = EventStream.from_arrays(rng.integers(0, WIDTH, n), rng.integers(0, HEIGHT, n),
+                                     np.sort(rng.integers(0, 50_000, n)), rng.integers(0, 2, n), WIDTH, HEIGHT)
+    for _ in range(20):
+        center = (float(rng.uniform(-10, WIDTH + 10)), float(rng.uniform(-10, HEIGHT + 10)))
+        size = (float(rng.uniform(2, 40)), float(rng.uniform(2, 40)))
+        ratio = float(rng.choice([0.0, 0.05, 0.5]))
+        rw, rh = target_region_size(*size)
+        expected = count_region_events(stream, *center, rw, rh) <= edge_threshold(*size, ratio)
+        assert EdgeDetector(ratio).is_static(stream, center, size) == expected
+        tracker = make_tracker(max_search_density=float(rng.choice([0.01, 0.15, 2.0])))
+        tracker._center, tracker._size = center, size
+        search = (float(rng.uniform(5, 90)), float(rng.uniform(5, 90)))
+        scale = max(tracker.locator.scales)  # the cap applies to the largest scale's region
+        largest = (search[0] * scale, search[1] * scale)
+        cut = density_cut(region_mask(stream, *center, *largest), largest[0] * largest[1],
+                          tracker.config.max_search_density)
+        kept, _ = tracker.cap_search_density(stream, search, 0)
+        assert len(kept) == len(stream) - cut

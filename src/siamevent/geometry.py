@@ -100,13 +100,19 @@ def scale_factors(num_scales: int, scale_step: float) -> np.ndarray:
 def pixels_in_region(x: np.ndarray, y: np.ndarray, cx: float, cy: float, rw: float, rh: float) -> np.ndarray:
     """Per event: does the pixel centre ``(x + 0.5, y + 0.5)`` of integer sensor coordinates
     ``x``, ``y`` lie in the region of size ``rw x rh`` centred at ``(cx, cy)``?"""
-    x0, y0, x1, y1 = region_bounds(cx, cy, rw, rh)
-    # Integer bounds on the raw coordinates avoid a float copy of every event.
-    ix0, iy0 = max(int(np.ceil(x0 - 0.5)), 0), max(int(np.ceil(y0 - 0.5)), 0)
-    ix1, iy1 = int(np.ceil(x1 - 0.5)), int(np.ceil(y1 - 0.5))
+    ix0, iy0, ix1, iy1 = pixel_bounds(cx, cy, rw, rh)
     if len(x) == 0 or ix1 <= ix0 or iy1 <= iy0:
         return np.zeros(len(x), dtype=bool)
     return (x >= ix0) & (x < ix1) & (y >= iy0) & (y < iy1)
+
+
+def pixel_bounds(cx: float, cy: float, rw: float, rh: float) -> tuple[int, int, int, int]:
+    """``(ix0, iy0, ix1, iy1)``: the integer pixels ``ix0 <= x < ix1``, ``iy0 <= y < iy1`` whose
+    centres lie in the region (the test :func:`pixels_in_region` applies); empty when ``ix1 <= ix0``."""
+    x0, y0, x1, y1 = region_bounds(cx, cy, rw, rh)
+    # Integer bounds on the raw coordinates avoid a float copy of every event.
+    return (max(int(np.ceil(x0 - 0.5)), 0), max(int(np.ceil(y0 - 0.5)), 0),
+            int(np.ceil(x1 - 0.5)), int(np.ceil(y1 - 0.5)))
 
 
 def density_cut(inside: np.ndarray, area: float, max_density: float) -> int:

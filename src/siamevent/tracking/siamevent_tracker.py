@@ -43,11 +43,11 @@ import numpy as np
 from siamevent.crops import crop_region_events, resample, sampling_grid
 from siamevent.errors import TrackingError
 from siamevent.events import EventStream
-from siamevent.geometry import check_box, density_cut, search_region_size, target_region_size
+from siamevent.geometry import check_box, search_region_size, target_region_size
 from siamevent.motion import compensate_motion
 from siamevent.tracking.base import EventTracker, TrackResult, check_timestamps
 from siamevent.tracking.config import TrackerConfig, tracker_preset
-from siamevent.tracking.edge_detector import EdgeDetector, count_region_events, region_mask
+from siamevent.tracking.edge_detector import EdgeDetector, count_region_events, latest_region_events
 from siamevent.tracking.siamese_core import SiameseLocator, clamp_state
 
 class SiamEventTracker(EventTracker):
@@ -279,8 +279,11 @@ class SiamEventTracker(EventTracker):
             return events, t0
         scale = max(self.locator.scales)
         sw, sh = search_size[0] * scale, search_size[1] * scale
-        start = density_cut(region_mask(events, *self._center, sw, sh), sw * sh, cap)
-        if start == 0:
+        # density_cut's rule (keep the latest max(int(cap x area), 1) inside events, all if no more
+        # are there), scanned from the window's end so that a dense window costs its kept tail only
+        limit = max(int(cap * sw * sh), 1)
+        found, _, start = latest_region_events(events, *self._center, sw, sh, limit + 1)
+        if found <= limit:
             return events, t0
         kept = EventStream(events.events[start:], events.width, events.height)
         return kept, max(int(kept.t_first) - 1, t0)
