@@ -325,7 +325,7 @@ def test_live_at_1x_equals_the_file_run(recording, reader, shared_data, small_we
     summary = last_json(lines)
     replay_rc, replay_lines, _ = replay.finish()
     assert replay_rc == 0 and last_json(replay_lines)["events"] == len(read_events(path))
-    assert summary["stopped"] == "end of stream"
+    assert summary["stopped"] == "end of stream" and summary["template"] in ("events", "first_window")
     assert summary["sensor"] == list(read_events(path).sensor_size)
     records = [json.loads(line) for line in lines if line.startswith('{"t_us"')]
     assert len(records) == summary["rows"] and all(r["latency_ms"] >= 0 for r in records)

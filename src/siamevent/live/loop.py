@@ -229,6 +229,8 @@ class LiveRun:
     last_row_wall: float | None = None
     buffer_peak_events: int = 0
     paused: int = 0
+    #: what built the template: "events" (those up to the first event), "first_window" or "none"
+    template: str = "events"
 
     def summary(self) -> dict:
         updates = max(self.rows - 1, 0)
@@ -250,6 +252,7 @@ class LiveRun:
             "update_wall_p99_ms": _p99_ms(self.compute_s),
             "update_cpu_p99_ms": _p99_ms(self.compute_cpu_s),
             "paused": self.paused,
+            "template": self.template,
             "buffer_peak_events": self.buffer_peak_events,
             "t_first_us": self.t_first,
             "every_us": self.step_us,
@@ -352,6 +355,7 @@ def run_live(source: EventSource, tracker, init_box, every_ms: float, out, *,
                 run.stopped = "end of stream"
                 break
     run.paused = int(getattr(tracker, "num_skipped", 0))
+    run.template = getattr(tracker, "deferred_template", None) or "events"
     return run.summary()
 
 

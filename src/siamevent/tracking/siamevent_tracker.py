@@ -135,6 +135,14 @@ class SiamEventTracker(EventTracker):
         (cx, cy), (w, h) = self._center, self._size
         return cx - w / 2.0, cy - h / 2.0, w, h
 
+    @property
+    def deferred_template(self) -> str | None:
+        """``"first_window"`` when the events before the init time did not show the target and the
+        template came from the first update that did, ``"none"`` while none has, else None."""
+        if self.template_deferred:
+            return "first_window"
+        return "none" if self._template_pending else None
+
     # ------------------------------------------------------------------ windows
     def window(self, stream: EventStream, t_prev: int, t_now: int) -> EventStream:
         cfg = self.config
@@ -394,9 +402,7 @@ class SiamEventTracker(EventTracker):
     def collect(self, rows, **info) -> TrackResult:
         """Run :meth:`track`'s iterator ``rows`` to the end into a :class:`TrackResult`."""
         rows = list(rows)  # the update counters are final only once the iterator is spent
-        if self.template_deferred or self._template_pending:
-            # the events before the init time did not show the target (info: "first_window"),
-            # and the template came from the first update that did, or never ("none")
-            info = {**info, "template": "first_window" if self.template_deferred else "none"}
+        if self.deferred_template is not None:
+            info = {**info, "template": self.deferred_template}
         return TrackResult.from_rows(rows, **info, updates=self.num_updates, skipped=self.num_skipped,
                                     held=self.num_held)
