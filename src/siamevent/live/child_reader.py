@@ -4,7 +4,7 @@ A DV network stream arrives in tens of thousands of small packets a second (a 2.
 events/s replay: 27 k packets/s of about 50 events). Decoding each packet is a short
 burst of Python work; on a thread of the tracking process every burst takes the GIL,
 and every torch or numba call of an update that released it must wait to take it back.
-On this 2-core machine an update's p99 wall time was then 5× its CPU time, and a quarter
+On this 2-core machine an update's p99 wall time was then 4–5× its CPU time, and 12–24 %
 of the due updates were skipped (``benchmarks/bench_live.py``, whose runs compare both
 readers; docs/performance.md, "Live tracking"). Here the source is opened and read
 in a child process, which gathers the packets of a millisecond into one dv store before
