@@ -102,6 +102,9 @@ VARIANTS = {
                             "val:template_window_us=300000", "val:edge_init_min_shift_px=3"], "siamfc"),
     "decay2-mean-30ms": (["model.representation=decay2", "model.input_norm=mean", "model.decay_us=30000",
                           *decay_windows(100_000)], "siamfc"),
+    # the shipped network trained on with event templates (the events before the template row), validated
+    # on events alone (no edge initialisation: the tracker takes its template from the first window)
+    "shipped-evtpl": ([*COUNT2_MEAN, "train.pairs.edge_init=false", "val:edge_init=false"], str(SHIPPED_FAST)),
     "est-shipped": (["model.input_norm=none", "model.representation=est"], str(SHIPPED_FAST)),
     # distilled from the frames network it starts from (train.distill_from is set to --init-backbone)
     "count2-distill": (["model.input_norm=none", "model.representation=count2", "DISTILL"], "siamfc"),
