@@ -44,8 +44,8 @@ SCENE_SEED = 3
 
 def network(config: str):
     try:
-        net, experiment = load_pretrained(config)
-        return net, experiment.model, "shipped"
+        net, model_config = load_pretrained(config)
+        return net, model_config, "shipped"
     except CheckpointError:
         torch.manual_seed(0)
         model_config = preset(config).model

@@ -526,3 +526,17 @@ def test_the_backward_scans_give_the_whole_window_rules_exactly(seed):
                           tracker.config.max_search_density)
         kept, _ = tracker.cap_search_density(stream, search, 0)
         assert len(kept) == len(stream) - cut
+
+
+def test_loading_the_shipped_tracker_imports_nothing_from_training():
+    """Layers import downward only: the tracker reads a checkpoint's network through the model layer."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom siamevent.tracking.siamevent_tracker import SiamEventTracker\n"
+            "tracker = SiamEventTracker.from_pretrained('fast')\n"
+            "from siamevent.baselines.siamfc_frames import load_frames_model\nload_frames_model()\n"
+            "print(sorted(m for m in sys.modules if m.startswith('siamevent.training')))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"

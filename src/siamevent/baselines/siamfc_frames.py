@@ -26,12 +26,11 @@ SIAMFC_WEIGHTS_NAME = "siamfc"
 
 def load_frames_model(weights: str | os.PathLike | None = None):
     """The frames network from ``weights`` or from the shipped ``weights/siamfc/model.pt``."""
+    from siamevent.models.checkpoint import load_network
     from siamevent.tracking.pretrained import shipped_weights_path
-    from siamevent.training.checkpoint import load_model
 
     path = shipped_weights_path(SIAMFC_WEIGHTS_NAME) if weights is None else weights
-    loaded = load_model(path)
-    return loaded[0] if isinstance(loaded, tuple) else loaded
+    return load_network(path)[0]
 
 
 def image_tensor(crop: np.ndarray) -> np.ndarray:

@@ -106,8 +106,8 @@ def export_pretrained(config: str = "fast", weights: str | os.PathLike | None = 
     """Export the shipped network of preset ``config`` (or the checkpoint ``weights``)."""
     from siamevent.tracking.pretrained import load_pretrained
 
-    net, experiment = load_pretrained(config, weights)
-    return export_onnx(net, experiment.model, out_dir)
+    net, model_config = load_pretrained(config, weights)
+    return export_onnx(net, model_config, out_dir)
 
 
 def _session(model: bytes | Path, num_threads: int):

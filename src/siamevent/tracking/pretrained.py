@@ -30,8 +30,8 @@ def shipped_weights_path(name: str) -> Path:
 
 
 def load_pretrained(name: str = "fast", weights: str | os.PathLike | None = None):
-    """``(SiamEventNet, ExperimentConfig)`` from ``weights`` or from the shipped checkpoint of ``name``."""
-    from siamevent.training.checkpoint import load_model
+    """``(SiamEventNet, ModelConfig)`` from ``weights`` or from the shipped checkpoint of ``name``."""
+    from siamevent.models.checkpoint import load_network
 
     path = shipped_weights_path(name) if weights is None else Path(weights)
-    return load_model(path)
+    return load_network(path)

@@ -113,8 +113,8 @@ class SiamEventTracker(EventTracker):
         tracker_config = tracker_preset(config, **overrides)
         if isinstance(weights, (list, tuple)):
             return cls.ensemble(weights, tracker_config)
-        net, experiment = load_pretrained(config, weights)
-        return cls(net, experiment.model, tracker_config)
+        net, model_config = load_pretrained(config, weights)
+        return cls(net, model_config, tracker_config)
 
     @classmethod
     def ensemble(cls, weights, config: TrackerConfig) -> "SiamEventTracker":
@@ -124,7 +124,7 @@ class SiamEventTracker(EventTracker):
         from siamevent.tracking.pretrained import load_pretrained
 
         loaded = [load_pretrained(weights=path) for path in weights]
-        nets, models = [net for net, _ in loaded], [experiment.model for _, experiment in loaded]
+        nets, models = [net for net, _ in loaded], [model for _, model in loaded]
         return cls(nets[0], models[0], config, branches=EnsembleBranches(nets, models))
 
     # ------------------------------------------------------------------ state

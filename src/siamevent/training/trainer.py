@@ -29,7 +29,8 @@ from torch import nn
 
 from siamevent.errors import CheckpointError, ConfigError, TrainingDivergedError, TrainingError
 from siamevent.io_utils import atomic_write_text
-from siamevent.training.checkpoint import config_differences, load_weights, read_checkpoint, save_checkpoint
+from siamevent.models.checkpoint import config_differences, load_weights
+from siamevent.training.checkpoint import read_checkpoint, save_checkpoint
 from siamevent.training.config import ExperimentConfig
 from siamevent.training.distributed import (
     DistributedContext,
