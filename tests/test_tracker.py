@@ -483,14 +483,14 @@ def test_a_stream_tracked_from_its_first_event_takes_its_template_from_the_first
     late = EventStream(stream.events[stream.events["t"] > 0], stream.width, stream.height)  # nothing at or before t=0
     tracker = make_tracker()
     rows = list(tracker.track(late, boxes[0], stamps))
-    assert tracker.template_deferred and tracker.locator.has_template
+    assert tracker.deferred_template == "first_window" and tracker.locator.has_template
     assert rows[1][1] == rows[0][1]  # the first update built the template and kept the box
     result = tracker.collect(iter(rows), template="events")
     assert result.info["template"] == "first_window"
     # with events before the init time the template is built at init, as before
     tracker = make_tracker()
     list(tracker.track(stream, boxes[0], stamps))
-    assert not tracker.template_deferred
+    assert tracker.deferred_template is None
     # a stream that never shows the target keeps the init box, and says it had no template
     empty_region = EventStream(late.events[late.events["x"] > 120], late.width, late.height)
     tracker = make_tracker()
@@ -502,8 +502,8 @@ def test_a_stream_tracked_from_its_first_event_takes_its_template_from_the_first
 @pytest.mark.parametrize("seed", range(5))
 def test_the_backward_scans_give_the_whole_window_rules_exactly(seed):
     """The edge detector and the density cap scan from the window's end and stop early; their
-    answers equal those of a mask over the whole window (count <= T; density_cut)."""
-    from siamevent.geometry import density_cut, target_region_size
+    answers equal those of a mask over the whole window (count <= T; the cap's latest events)."""
+    from siamevent.geometry import target_region_size
     from siamevent.tracking.edge_detector import EdgeDetector, count_region_events, edge_threshold, region_mask
 
     rng = np.random.default_rng(seed)
@@ -522,8 +522,10 @@ def test_the_backward_scans_give_the_whole_window_rules_exactly(seed):
         search = (float(rng.uniform(5, 90)), float(rng.uniform(5, 90)))
         scale = max(tracker.locator.scales)  # the cap applies to the largest scale's region
         largest = (search[0] * scale, search[1] * scale)
-        cut = density_cut(region_mask(stream, *center, *largest), largest[0] * largest[1],
-                          tracker.config.max_search_density)
+        # the whole-window rule: keep the latest max(int(cap x area), 1) inside events
+        inside = np.flatnonzero(region_mask(stream, *center, *largest))
+        limit = max(int(tracker.config.max_search_density * largest[0] * largest[1]), 1)
+        cut = 0 if len(inside) <= limit else int(inside[len(inside) - limit])
         kept, _ = tracker.cap_search_density(stream, search, 0)
         assert len(kept) == len(stream) - cut
 

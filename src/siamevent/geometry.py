@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+import numba as nb
 import numpy as np
 
 from siamevent.errors import TrackingError
@@ -115,12 +116,40 @@ def pixel_bounds(cx: float, cy: float, rw: float, rh: float) -> tuple[int, int, 
             int(np.ceil(x1 - 0.5)), int(np.ceil(y1 - 0.5)))
 
 
-def density_cut(inside: np.ndarray, area: float, max_density: float) -> int:
+@nb.njit(cache=True, nogil=True)
+def _latest_inside(x, y, ix0, iy0, ix1, iy1, wanted):
+    """Scanning from the last event back until ``wanted`` inside events are met:
+    ``(found, index, previous)``, the number met and the indices of the last two met (-1: none)."""
+    found, index, previous = 0, -1, -1
+    for i in range(len(x) - 1, -1, -1):
+        if x[i] >= ix0 and x[i] < ix1 and y[i] >= iy0 and y[i] < iy1:
+            found += 1
+            previous, index = index, i
+            if found == wanted:
+                break
+    return found, index, previous
+
+
+def latest_in_region(x: np.ndarray, y: np.ndarray, cx: float, cy: float, rw: float, rh: float,
+                     wanted: int) -> tuple[int, int, int]:
+    """The latest ``wanted`` of the time-ordered events whose pixel centres lie in the region
+    (:func:`pixels_in_region`'s test), scanned from the end: ``(found, index, previous)``: how
+    many there are (at most ``wanted``), the index of the earliest of them and of the one after
+    it (-1 where there is none). Work stops once ``wanted`` are found, so a dense window costs
+    only its latest events."""
+    ix0, iy0, ix1, iy1 = pixel_bounds(cx, cy, rw, rh)
+    if len(x) == 0 or ix1 <= ix0 or iy1 <= iy0 or wanted < 1:
+        return 0, -1, -1
+    return _latest_inside(x, y, ix0, iy0, ix1, iy1, int(wanted))
+
+
+def density_cut(x: np.ndarray, y: np.ndarray, cx: float, cy: float, rw: float, rh: float,
+                max_density: float) -> int:
     """First index of the time-ordered events to keep so that the kept tail holds at most
-    ``max_density x area`` (at least 1) of the events flagged ``inside``; 0 keeps them all."""
-    limit = max(int(max_density * area), 1)
-    positions = np.flatnonzero(inside)
-    return 0 if len(positions) <= limit else int(positions[len(positions) - limit])
+    ``max_density x rw x rh`` (at least 1) of the events inside the region; 0 keeps them all."""
+    limit = max(int(max_density * rw * rh), 1)
+    found, _, start = latest_in_region(x, y, cx, cy, rw, rh, limit + 1)
+    return start if found > limit else 0
 
 
 def check_init_box(box, width: int, height: int) -> None:

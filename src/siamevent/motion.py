@@ -72,32 +72,43 @@ def _best_shift(x, y, age, width, height, steps, half_widths, max_shift):
     return best_dx, best_dy
 
 
-def window_shift(region: RegionEvents, t_end: int) -> tuple[float, float]:
-    """The displacement ``(dx, dy)`` (pixels, over the window) that sharpens ``region``'s events most.
-
-    An event at time ``t`` moves by ``(dx, dy) * (t_end - t) / span``, ``span`` the time
-    from the region's first event to ``t_end``; no events or a zero span give ``(0, 0)``.
-    """
+def _ages(region: RegionEvents, t_end: int) -> np.ndarray | None:
+    """Each event's ``(t_end - t) / span``, ``span`` from the region's first event to ``t_end``;
+    None when there is nothing to warp (fewer than two events, a degenerate grid, no span)."""
     if len(region) < 2 or region.grid_width < 2 or region.grid_height < 2:
-        return 0.0, 0.0
+        return None
     t = region.t.astype(np.int64)
     span = float(int(t_end) - int(t.min()))
     if span <= 0:
-        return 0.0, 0.0
-    age = (int(t_end) - t).astype(np.float64) / span
+        return None
+    return (int(t_end) - t).astype(np.float64) / span
+
+
+def _shift(region: RegionEvents, age: np.ndarray) -> tuple[float, float]:
     steps = np.array([s for s, _ in SEARCH_STEPS], dtype=np.float64)
     halves = np.array([h for _, h in SEARCH_STEPS], dtype=np.int64)
     return _best_shift(region.x.astype(np.float64), region.y.astype(np.float64), age,
                        int(region.grid_width), int(region.grid_height), steps, halves, MAX_SHIFT_PX)
 
 
+def window_shift(region: RegionEvents, t_end: int) -> tuple[float, float]:
+    """The displacement ``(dx, dy)`` (pixels, over the window) that sharpens ``region``'s events most.
+
+    An event at time ``t`` moves by ``(dx, dy) * (t_end - t) / span``, ``span`` the time
+    from the region's first event to ``t_end``; no events or a zero span give ``(0, 0)``.
+    """
+    age = _ages(region, t_end)
+    return (0.0, 0.0) if age is None else _shift(region, age)
+
+
 def compensate_motion(region: RegionEvents, t_end: int) -> RegionEvents:
     """``region``'s events warped to ``t_end`` along the sharpest global motion (:func:`window_shift`)."""
-    dx, dy = window_shift(region, t_end)
+    age = _ages(region, t_end)
+    if age is None:
+        return region
+    dx, dy = _shift(region, age)
     if dx == 0.0 and dy == 0.0:
         return region
-    t = region.t.astype(np.int64)
-    age = (int(t_end) - t).astype(np.float64) / float(int(t_end) - int(t.min()))
     x = np.rint(region.x + dx * age).astype(np.int64)
     y = np.rint(region.y + dy * age).astype(np.int64)
     keep = (x >= 0) & (x < region.grid_width) & (y >= 0) & (y < region.grid_height)

@@ -27,7 +27,6 @@ import signal
 import sys
 import time
 
-import numpy as np
 
 from siamevent.events.container import EventStream
 from siamevent.live import LiveStreamError

@@ -14,10 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-import numba as nb
-
 from siamevent.events import EventStream
-from siamevent.geometry import pixel_bounds, pixels_in_region, target_region_size
+from siamevent.geometry import latest_in_region, pixels_in_region, target_region_size
 
 
 def region_mask(events: EventStream, cx: float, cy: float, rw: float, rh: float) -> np.ndarray:
@@ -28,35 +26,6 @@ def region_mask(events: EventStream, cx: float, cy: float, rw: float, rh: float)
 def count_region_events(events: EventStream, cx: float, cy: float, rw: float, rh: float) -> int:
     """Events whose pixel centre ``(x + 0.5, y + 0.5)`` lies in the region centred at (cx, cy)."""
     return int(np.count_nonzero(region_mask(events, cx, cy, rw, rh)))
-
-
-@nb.njit(cache=True, nogil=True)
-def _latest_inside(x, y, ix0, iy0, ix1, iy1, wanted):
-    """Scanning from the last event back until ``wanted`` inside events are met:
-    ``(found, index, previous)``, the number met and the indices of the last two met (-1: none)."""
-    found, index, previous = 0, -1, -1
-    for i in range(len(x) - 1, -1, -1):
-        if x[i] >= ix0 and x[i] < ix1 and y[i] >= iy0 and y[i] < iy1:
-            found += 1
-            previous, index = index, i
-            if found == wanted:
-                break
-    return found, index, previous
-
-
-def latest_region_events(events: EventStream, cx: float, cy: float, rw: float, rh: float,
-                         wanted: int) -> tuple[int, int, int]:
-    """The window's latest ``wanted`` events inside the region, scanned from its end:
-    ``(found, index, previous)``: how many there are (at most ``wanted``), the index of the
-    earliest of them and of the one after it (-1 where there is none).
-
-    Work stops once ``wanted`` are found, so a dense window costs only its latest events: the
-    edge detector needs one event beyond its threshold, the density cap its cap plus one.
-    """
-    ix0, iy0, ix1, iy1 = pixel_bounds(cx, cy, rw, rh)
-    if len(events) == 0 or ix1 <= ix0 or iy1 <= iy0 or wanted < 1:
-        return 0, -1, -1
-    return _latest_inside(events.x, events.y, ix0, iy0, ix1, iy1, int(wanted))
 
 
 def edge_threshold(w: float, h: float, ratio: float) -> float:
@@ -76,5 +45,7 @@ class EdgeDetector:
         w, h = target_size
         rw, rh = target_region_size(w, h)
         threshold = edge_threshold(w, h, self.ratio)
-        found, _, _ = latest_region_events(events, center[0], center[1], rw, rh, int(np.floor(threshold)) + 1)
+        # scanned from the window's end, stopping one event past the threshold
+        found, _, _ = latest_in_region(events.x, events.y, center[0], center[1], rw, rh,
+                                       int(np.floor(threshold)) + 1)
         return found <= threshold

@@ -43,11 +43,11 @@ import numpy as np
 from siamevent.crops import crop_region_events, resample, sampling_grid
 from siamevent.errors import TrackingError
 from siamevent.events import EventStream
-from siamevent.geometry import check_box, search_region_size, target_region_size
+from siamevent.geometry import check_box, density_cut, search_region_size, target_region_size
 from siamevent.motion import compensate_motion
 from siamevent.tracking.base import EventTracker, TrackResult, check_timestamps
 from siamevent.tracking.config import TrackerConfig, tracker_preset
-from siamevent.tracking.edge_detector import EdgeDetector, count_region_events, latest_region_events
+from siamevent.tracking.edge_detector import EdgeDetector
 from siamevent.tracking.siamese_core import SiameseLocator, clamp_state
 
 class SiamEventTracker(EventTracker):
@@ -89,12 +89,14 @@ class SiamEventTracker(EventTracker):
             self.exemplar_size, self.instance_size,
         )
         self.edge_detector = EdgeDetector(self.config.edge_ratio) if self.config.edge_detector else None
+        self._template_rule = self.edge_detector or EdgeDetector(self.config.edge_ratio)
         self._center = None
         self._size = None
         self._sensor = None
         self._t_last = None
-        self._template_pending = False
-        self.template_deferred = False
+        #: None (template built at init), "none" (waiting for a window that shows the target)
+        #: or "first_window" (built from that window)
+        self.deferred_template: str | None = None
         self.num_updates = 0
         self.num_skipped = 0
         self.num_held = 0
@@ -134,14 +136,6 @@ class SiamEventTracker(EventTracker):
             raise TrackingError("the tracker has no target yet: call init() first")
         (cx, cy), (w, h) = self._center, self._size
         return cx - w / 2.0, cy - h / 2.0, w, h
-
-    @property
-    def deferred_template(self) -> str | None:
-        """``"first_window"`` when the events before the init time did not show the target and the
-        template came from the first update that did, ``"none"`` while none has, else None."""
-        if self.template_deferred:
-            return "first_window"
-        return "none" if self._template_pending else None
 
     # ------------------------------------------------------------------ windows
     def window(self, stream: EventStream, t_prev: int, t_now: int) -> EventStream:
@@ -185,20 +179,16 @@ class SiamEventTracker(EventTracker):
         if self._too_few_for_a_template(events):
             # An event file or a live stream tracked from its first event has nothing before the
             # init time: the template waits for the first window that shows the target.
-            self._template_pending = True
+            self.deferred_template = "none"
             return
         rw, rh = target_region_size(w, h)
         template = self.embed_regions(events, (cx, cy), [(rw, rh)], self.exemplar_size, int(t0), int(t1))
         self.locator.set_template(template)
 
     def _too_few_for_a_template(self, events: EventStream) -> bool:
-        """Whether the target region holds at most the edge detector's threshold of events
-        (``edge_ratio`` x its area, the paper's Eq. 3), whether or not the detector is on."""
-        if len(events) == 0:
-            return True
-        (cx, cy), (w, h) = self._center, self._size
-        rw, rh = target_region_size(w, h)
-        return count_region_events(events, cx, cy, rw, rh) <= self.config.edge_ratio * rw * rh
+        """The edge detector's rule (at most ``edge_ratio`` x the target region's area events in
+        it, the paper's Eq. 3), applied whether or not the detector is on."""
+        return len(events) == 0 or self._template_rule.is_static(events, self._center, self._size)
 
     def init_frame(self, frame: np.ndarray, box, t_us: int) -> None:
         """Take the template from the ``frame`` crop around ``box`` (weights with a frames template)."""
@@ -224,8 +214,7 @@ class SiamEventTracker(EventTracker):
                                    self.config.min_target_size)
         self._center, self._size = (cx, cy), (w, h)
         self._t_last = int(t_us)
-        self._template_pending = False
-        self.template_deferred = False
+        self.deferred_template = None
         self.num_updates = 0
         self.num_skipped = 0
         self.num_held = 0
@@ -243,7 +232,7 @@ class SiamEventTracker(EventTracker):
         t0 = self._window_start(events, t_us)
         self._t_last = t_us
         self.num_updates += 1
-        if self._template_pending:
+        if self.deferred_template == "none":
             return self._take_template(events, t0, t_us)
         if len(events) == 0 or (
             self.edge_detector is not None and self.edge_detector.is_static(events, self._center, self._size)
@@ -275,8 +264,7 @@ class SiamEventTracker(EventTracker):
             return self.box
         rw, rh = target_region_size(*self._size)
         self.locator.set_template(self.embed_regions(events, self._center, [(rw, rh)], self.exemplar_size, t0, t_us))
-        self._template_pending = False
-        self.template_deferred = True
+        self.deferred_template = "first_window"
         return self.box
 
     def cap_search_density(self, events: EventStream, search_size, t0: int) -> tuple[EventStream, int]:
@@ -287,11 +275,8 @@ class SiamEventTracker(EventTracker):
             return events, t0
         scale = max(self.locator.scales)
         sw, sh = search_size[0] * scale, search_size[1] * scale
-        # density_cut's rule (keep the latest max(int(cap x area), 1) inside events, all if no more
-        # are there), scanned from the window's end so that a dense window costs its kept tail only
-        limit = max(int(cap * sw * sh), 1)
-        found, _, start = latest_region_events(events, *self._center, sw, sh, limit + 1)
-        if found <= limit:
+        start = density_cut(events.x, events.y, *self._center, sw, sh, cap)
+        if start == 0:
             return events, t0
         kept = EventStream(events.events[start:], events.width, events.height)
         return kept, max(int(kept.t_first) - 1, t0)

@@ -25,7 +25,7 @@ import numpy as np
 from siamevent.crops import RegionEvents, crop_image, crop_region_events, region_grid
 from siamevent.errors import SequenceError
 from siamevent.events import EventStream
-from siamevent.geometry import density_cut, pixels_in_region, search_region_size, target_region_size
+from siamevent.geometry import density_cut, search_region_size, target_region_size
 from siamevent.motion import compensate_motion
 from siamevent.training.config import ExperimentConfig
 
@@ -350,9 +350,7 @@ class PairSampler:
         cap = self.pairs.max_search_density
         if cap <= 0 or len(search) == 0:
             return search, window
-        _, _, rw, rh = search.region
-        inside = pixels_in_region(search.x + search.origin_x, search.y + search.origin_y, *search.region)
-        start = density_cut(inside, rw * rh, cap)
+        start = density_cut(search.x + search.origin_x, search.y + search.origin_y, *search.region, cap)
         if start == 0:
             return search, window
         kept = dataclasses.replace(search, x=search.x[start:], y=search.y[start:],
