@@ -87,6 +87,15 @@ VARIANTS = {
     "count2-mean-neg20": ([*COUNT2_MEAN, "train.pairs.negative_fraction=0.2"], "siamfc"),
     "count2-mean-neg20-seed1": ([*COUNT2_MEAN, "train.pairs.negative_fraction=0.2", "train.seed=1"], "siamfc"),
     "count2-mean-neg40": ([*COUNT2_MEAN, "train.pairs.negative_fraction=0.4"], "siamfc"),
+    # the frames network's deeper layers kept as they are (weights frozen, BatchNorm statistics free):
+    # only the first layers learn to read events, the rest keep what the frames taught them
+    "count2-mean-freeze35": ([*COUNT2_MEAN, "train.frozen_layers=[backbone.conv3,backbone.conv4,backbone.conv5]"],
+                             "siamfc"),
+    "count2-mean-freeze35-seed1": ([*COUNT2_MEAN, "train.frozen_layers=[backbone.conv3,backbone.conv4,backbone.conv5]",
+                                   "train.seed=1"], "siamfc"),
+    "count2-mean-freeze25": ([*COUNT2_MEAN,
+                              "train.frozen_layers=[backbone.conv2,backbone.conv3,backbone.conv4,backbone.conv5]"],
+                             "siamfc"),
     # search events warped to the window's end along the sharpest global motion (contrast maximisation)
     "count2-mean-mc": ([*COUNT2_MEAN, "train.pairs.motion_compensation=true", "val:motion_compensation=true"],
                        "siamfc"),

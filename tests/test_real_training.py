@@ -194,6 +194,35 @@ def test_a_frames_template_branch_is_trained_frozen_and_tracks_from_the_first_fr
         ModelConfig(representation="frames", template_input="frames")
 
 
+def test_frozen_layers_keep_their_start_weights_while_the_rest_and_batchnorm_statistics_learn(split_dir, tmp_path):
+    from siamevent.training.trainer import train
+
+    frames_config = tiny_config(split_dir).replace(model=ModelConfig(
+        representation="frames", exemplar_size=95, instance_size=127, width_mult=0.25))
+    torch.manual_seed(5)
+    frames_net = SiamEventNet(frames_config.model)
+    frames_path = save_checkpoint(tmp_path / "frames.pt", frames_net, frames_config)
+    frozen = ("backbone.conv3", "backbone.conv4", "backbone.conv5")
+    config = tiny_config(split_dir, epochs=1, epoch_size=8, data_split="train", init_backbone=str(frames_path),
+                         frozen_layers=frozen)
+    train(config, tmp_path / "run", progress=False)
+    net, saved = load_model(tmp_path / "run" / "model.pt")
+    assert saved.train.frozen_layers == frozen
+    learned, start = net.state_dict(), frames_net.state_dict()
+    for name, tensor in learned.items():
+        if not name.startswith(frozen) or name.endswith("num_batches_tracked"):
+            continue
+        if name.endswith(("running_mean", "running_var")):
+            assert not torch.equal(tensor, start[name]), name  # the statistics follow the event input
+        else:
+            assert torch.equal(tensor, start[name]), name
+    assert not torch.equal(learned["backbone.conv2.0.weight"], start["backbone.conv2.0.weight"])
+    with pytest.raises(ConfigError, match="no module 'backbone.conv9'.*backbone.conv1"):
+        train(tiny_config(split_dir, frozen_layers=("backbone.conv9",)), tmp_path / "bad", progress=False)
+    with pytest.raises(ConfigError, match="freezes the whole network"):
+        train(tiny_config(split_dir, frozen_layers=("backbone", "head")), tmp_path / "bad2", progress=False)
+
+
 def test_validation_logs_its_score_and_keeps_the_best_weights(split_dir, tmp_path):
     from siamevent.training.trainer import train
 

@@ -4,7 +4,9 @@ Any file siamevent reads (or a sequence directory) is read chunk by chunk with
 :func:`siamevent.events.io.iter_event_chunks` and sent with the file's sensor size.
 The server waits for its first client before sending, so nothing is lost. Events
 are then sent when the wall clock reaches their time (times ``1 / speed``), in
-packets of at least :data:`PACKET_S` of wall time. With ``loop`` the file repeats,
+packets at least :data:`PACKET_S` of wall time apart (a camera's USB transfers group
+events the same way; at millions of events a second, sending whatever is due at
+each turn of the loop made packets of 50 events and kept a core busy). With ``loop`` the file repeats,
 each pass shifted so the stream's time keeps increasing.
 
 dv-processing builds an ``EventStore`` one event at a time (about 0.5 us per event
@@ -126,6 +128,7 @@ def serve_recording(path: str | os.PathLike, port: int, *, host: str = "127.0.0.
         t0 = first.t_first
         offset = 0  # added to the file's times in passes after the first
         us_per_s = speed * 1e6
+        next_send = wall0  # packets leave at least PACKET_S apart, across the file's own batches too
         while signals.reason is None:
             pass_first = pass_last = None
             if summary["passes"] == 0:
@@ -141,6 +144,9 @@ def serve_recording(path: str | os.PathLike, port: int, *, host: str = "127.0.0.
                 i = 0
                 while i < len(times) and signals.reason is None:
                     now = time.monotonic()
+                    if now < next_send:
+                        time.sleep(next_send - now)
+                        continue
                     stream_now = t0 + int((now - wall0) * us_per_s)  # in the stream's time
                     j = int(np.searchsorted(times, stream_now, side="right"))
                     if j > i:
@@ -149,9 +155,9 @@ def serve_recording(path: str | os.PathLike, port: int, *, host: str = "127.0.0.
                         summary["events"] += j - i
                         summary["packets"] += 1
                         i = j
+                        next_send = now + PACKET_S
                     else:
-                        due = wall0 + (int(times[i]) - t0) / us_per_s
-                        time.sleep(max(due - now, PACKET_S))
+                        next_send = wall0 + (int(times[i]) - t0) / us_per_s
                 if signals.reason is not None:
                     break
             summary["passes"] += 1

@@ -191,6 +191,10 @@ class TrainConfig(StrictConfig):
     #: with a frames template (``model.template_input="frames"``) also train its backbone;
     #: by default it stays the frames network ``init_backbone`` gave it, BatchNorm included
     train_template_backbone: bool = False
+    #: network modules whose weights stay as the start gave them (e.g. "backbone.conv3", or
+    #: "backbone" for all of it): kept out of the optimiser, their BatchNorm statistics still
+    #: follow the new input, so a frames network's deeper layers keep what they know
+    frozen_layers: tuple[str, ...] = ()
     scene: SceneSettings = dataclasses.field(default_factory=SceneSettings)
     pairs: PairConfig = dataclasses.field(default_factory=PairConfig)
     checkpoint_every_steps: int = 200

@@ -111,6 +111,20 @@ class PairForward(nn.Module):
         return responses, distill
 
 
+def _freeze(net: nn.Module, names: tuple[str, ...]) -> None:
+    """Take the parameters of the modules ``names`` (``train.frozen_layers``) out of training."""
+    known = [name for name, module in net.named_modules() if name and any(True for _ in module.parameters())]
+    for name in names:
+        try:
+            module = net.get_submodule(name)
+        except AttributeError:
+            raise ConfigError(f"train.frozen_layers: the network has no module {name!r}; "
+                              f"modules with weights: {', '.join(known)}") from None
+        module.requires_grad_(False)
+    if names and not any(p.requires_grad for p in net.parameters()):
+        raise ConfigError(f"train.frozen_layers={list(names)} freezes the whole network; nothing is left to train")
+
+
 def _mirrored(crops: torch.Tensor, flips) -> torch.Tensor:
     """``crops`` with the samples whose flag in ``flips`` is set mirrored left-right."""
     if not flips or not any(flips):
@@ -305,8 +319,9 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
     try:
         torch.manual_seed(derive_seed(train_cfg.seed, 2))
         net = SiamEventNet(config.model).to(context.device)
-        optimizer = torch.optim.SGD(net.parameters(), lr=train_cfg.lr_initial, momentum=train_cfg.momentum,
-                                    weight_decay=train_cfg.weight_decay)
+        _freeze(net, train_cfg.frozen_layers)
+        optimizer = torch.optim.SGD([p for p in net.parameters() if p.requires_grad], lr=train_cfg.lr_initial,
+                                    momentum=train_cfg.momentum, weight_decay=train_cfg.weight_decay)
         start_epoch, start_step, global_step, elapsed_before = 0, 0, 0, 0.0
         best_val, best_step = -math.inf, -1
         resume_path = out_dir / RESUME_FILE
