@@ -11,7 +11,9 @@ replay --speed S`` on a free loopback port and runs the live loop
 * latency p50 / p99 / max: wall time from an update's due time (arrival of the batch that completes its window) to its box being written;
 * ``fps``: processed updates per wall second; ``compute fps``: per second of update compute;
 * update p99 wall / cpu: an update's wall time against its thread's CPU time (a wide gap: waiting for a core);
-* the replay server's send lag p99 (how late it sent events against their schedule).
+* the replay server's send lag p99 (how late it sent events against their schedule);
+* CPU seconds of the three processes over the run (the server, the child reader, the tracking
+  process, all threads of each) against its wall time: on two cores they compete for CPU.
 
 Each speed runs once per ``--readers`` entry: the input read in a child process (``process``, the
 default of ``siamevent track dv://...``) and on a thread of the tracking process (``thread``), back
@@ -32,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import socket
 import subprocess
 import sys
@@ -61,6 +64,11 @@ def simulated_sequence(work: Path) -> Path:
         subprocess.run([sys.executable, "-m", "siamevent.cli", "simulate", str(DEFAULT_VIDEO), "--out", str(out)],
                        check=True)
     return out
+
+
+def cpu_seconds(who: int) -> float:
+    usage = resource.getrusage(who)
+    return usage.ru_utime + usage.ru_stime
 
 
 def write_aedat4(stream, path: Path) -> None:
@@ -141,17 +149,25 @@ def main() -> None:
     for speed, reader in [(speed, reader) for speed in args.speeds for reader in args.readers]:
         port = free_port()
         server = replay(recording, port, speed)
+        children_before, own_before, wall_before = cpu_seconds(resource.RUSAGE_CHILDREN), \
+            cpu_seconds(resource.RUSAGE_SELF), time.monotonic()
         summary = track_live(f"dv://127.0.0.1:{port}", work / f"live_{speed:g}x_{reader}.txt", init_box=init,
                              every_ms=args.every_ms, tracker=tracker, reader=reader)
+        tracker_cpu, wall = cpu_seconds(resource.RUSAGE_SELF) - own_before, time.monotonic() - wall_before
         served, _ = server.communicate(timeout=60)
-        lag = json.loads(served.strip().splitlines()[-1])["send_lag_p99_ms"]
+        served = json.loads(served.strip().splitlines()[-1])
+        lag = served["send_lag_p99_ms"]
+        # the server and a child reader are both children of this process, waited for by now
+        reader_cpu = cpu_seconds(resource.RUSAGE_CHILDREN) - children_before - served["cpu_s"]
         print(f"  {speed:g}x, {reader} reader: {summary['updates']} updates, {summary['skipped']} skipped "
               f"({summary['skipped_fraction']:.3f}), latency p50 {summary['latency_p50_ms']} ms / "
               f"p99 {summary['latency_p99_ms']} ms / max {summary['latency_max_ms']} ms, {summary['fps']} fps "
               f"(compute {summary['compute_fps']} fps), update p99 wall {summary['update_wall_p99_ms']} ms / "
               f"cpu {summary['update_cpu_p99_ms']} ms, edge-detector pauses {summary['paused']}, "
-              f"buffer peak {summary['buffer_peak_events']} events; replay send lag p99 {lag} ms; "
-              f"load average {os.getloadavg()[0]:.2f}")
+              f"buffer peak {summary['buffer_peak_events']} events; replay send lag p99 {lag} ms "
+              f"({served['packets']} packets); CPU s over {wall:.1f} s wall: server {served['cpu_s']:.1f}, "
+              f"reader {reader_cpu:.1f}{' (a thread of the tracker)' if reader == 'thread' else ''}, "
+              f"tracker {tracker_cpu:.1f}; load average {os.getloadavg()[0]:.2f}")
         time.sleep(0.5)
 
 

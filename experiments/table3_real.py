@@ -96,6 +96,12 @@ VARIANTS = {
     "count2-mean-freeze25": ([*COUNT2_MEAN,
                               "train.frozen_layers=[backbone.conv2,backbone.conv3,backbone.conv4,backbone.conv5]"],
                              "siamfc"),
+    # a tighter positive disc: R = 3 cells (the paper's) is 24 px of the 223 px search crop, about
+    # 0.4 target sizes, and any peak inside it costs nothing; one-step updates (experiments/one_step.py)
+    # land 0.2 target sizes off where the frames network lands within 0.05
+    "count2-mean-r1": ([*COUNT2_MEAN, "train.label_radius=1"], "siamfc"),
+    "count2-mean-r2": ([*COUNT2_MEAN, "train.label_radius=2"], "siamfc"),
+    "shipped-r1": ([*COUNT2_MEAN, "train.label_radius=1"], str(SHIPPED_FAST)),
     # search events warped to the window's end along the sharpest global motion (contrast maximisation)
     "count2-mean-mc": ([*COUNT2_MEAN, "train.pairs.motion_compensation=true", "val:motion_compensation=true"],
                        "siamfc"),

@@ -28,6 +28,7 @@ from siamevent.data.sequence import read_boxes
 from siamevent.events.io import describe_events, iter_event_chunks, read_events
 from siamevent.live import INSTALL_HINT, LiveStreamError, require_dv
 from siamevent.live.loop import UpdateClock, box_line, run_live
+from siamevent.live.replay import PACKET_S
 from siamevent.live.sources import EventSource, LiveInput, is_live_input, parse_live_input
 from siamevent.models import SiamEventNet
 from siamevent.tracking.render import timestamps_every
@@ -347,7 +348,10 @@ def test_late_client_loses_nothing(shared_data, small_weights, tmp_path):
     rc, lines, err = live.finish()
     assert rc == 0, err
     replay_rc, replay_lines, _ = replay.finish()
-    assert replay_rc == 0 and last_json(replay_lines)["events"] == len(read_events(path))
+    served = last_json(replay_lines)
+    assert replay_rc == 0 and served["events"] == len(read_events(path))
+    # packets leave at least PACKET_S apart, however many events are due (the RPG clip: 1.8 M events/s)
+    assert 0 < served["packets"] <= served["seconds"] / PACKET_S + 2 and served["cpu_s"] > 0
     records = [json.loads(line) for line in lines if line.startswith('{"t_us"')]
     assert records[0]["t_us"] == read_events(path).t_first  # the first event was not lost
     expected = offline_boxes(path, INITS[RPG], 50, small_weights, tmp_path / "offline.txt")

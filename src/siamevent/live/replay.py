@@ -94,7 +94,8 @@ def serve_recording(path: str | os.PathLike, port: int, *, host: str = "127.0.0.
     ``on_listening(info)`` is called once the server listens, before it waits for a
     client; ``info`` has ``url``, ``width``, ``height``. Returns ``{"events",
     "packets", "passes", "seconds", "send_lag_p99_ms", "send_lag_max_ms", "stopped",
-    "url"}``; ``seconds`` runs from the first client's arrival.
+    "url", "cpu_s"}``; ``seconds`` runs from the first client's arrival, ``cpu_s`` is
+    the CPU time of the serving process (all its threads, its start included).
     """
     dv = require_dv()
     _check_options(port, speed)
@@ -165,6 +166,7 @@ def serve_recording(path: str | os.PathLike, port: int, *, host: str = "127.0.0.
                 break
             offset += pass_last - pass_first + 1
         summary["seconds"] = round(time.monotonic() - wall0, 3)
+        summary["cpu_s"] = round(time.process_time(), 3)
         summary["stopped"] = signals.reason or "end of file"
         deadline = time.monotonic() + DRAIN_TIMEOUT_S
         while writer.getQueuedPacketCount() > 0 and time.monotonic() < deadline and signals.reason is None:

@@ -220,6 +220,16 @@ class SiamEventTracker(EventTracker):
         self.num_held = 0
         return cx, cy, w, h
 
+    def place(self, box, t_us: int) -> None:
+        """Put the target at ``box`` at time ``t_us``, keeping the template (one-step evaluation:
+        ``experiments/one_step.py`` re-centres the tracker on the previous GT box before each update)."""
+        if self._t_last is None:
+            raise TrackingError("place() before init(): call init(events, box, t_us) first")
+        x, y, w, h = check_box(box, "place box")
+        cx, cy, w, h = clamp_state(x + w / 2.0, y + h / 2.0, w, h, self._sensor, self.config.min_target_size)
+        self._center, self._size = (cx, cy), (w, h)
+        self._t_last = int(t_us)
+
     def update(self, events: EventStream, t_us: int) -> tuple[float, float, float, float]:
         if self._t_last is None:
             raise TrackingError("update() before init(): call init(events, box, t_us) first")

@@ -1,0 +1,79 @@
+"""One-step localisation on a dataset: before every update the tracker is put back on the
+previous GT box, so each update is scored on its own, without the drift of the updates before.
+
+Full tracking success on 8 `val` videos moves by ±0.04 between neighbouring checkpoints of one
+run, because one lost target costs the rest of its video. Here a network's local
+discriminability is measured on every GT interval of every video (the template stays the
+one the tracker took at the first row, as in tracking), which is far less noisy. Per
+network and sequence it prints the mean IoU of the update's box with the GT box and the
+share of updates whose centre error is under half the target's size (sqrt(w h) / 2), and,
+first, the same for the previous GT box itself (a tracker that never moves).
+
+    python experiments/one_step.py --dataset /work/out/val_sim --weights shipped=src/siamevent/weights/fast/model.pt other=runs/x/best.pt
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from siamevent.data.sequence import Sequence, is_sequence_dir
+from siamevent.evaluation.metrics import center_error, iou
+from siamevent.tracking.siamevent_tracker import SiamEventTracker
+
+
+def scored_rows(sequence: Sequence) -> list[int]:
+    """The GT rows k whose box and the previous row's box are both known."""
+    gt = sequence.groundtruth
+    known = np.isfinite(gt).all(axis=1) & (gt[:, 2] > 0) & (gt[:, 3] > 0)
+    return [k for k in range(1, len(gt)) if known[k - 1] and known[k]]
+
+
+def scores(predicted, truth) -> tuple[float, float]:
+    """``(mean IoU, share of centre errors within half the target size)``."""
+    predicted, truth = np.asarray(predicted, float), np.asarray(truth, float)
+    half_size = 0.5 * np.sqrt(truth[:, 2] * truth[:, 3])
+    return float(iou(predicted, truth).mean()), float((center_error(predicted, truth) <= half_size).mean())
+
+
+def one_step(tracker: SiamEventTracker | None, sequence: Sequence) -> tuple[float, float]:
+    """The scores of ``tracker``'s updates, each from the previous GT box; None: that box itself."""
+    gt, ts = sequence.groundtruth, sequence.timestamps_us
+    rows = scored_rows(sequence)
+    if tracker is None:
+        return scores(gt[[k - 1 for k in rows]], gt[rows])
+    stream = sequence.events()
+    tracker.init_sequence(sequence, stream, sequence.init_box, int(ts[0]))
+    predicted = []
+    for k in rows:
+        tracker.place(gt[k - 1], int(ts[k - 1]))
+        predicted.append(tracker.update(tracker.window(stream, int(ts[k - 1]), int(ts[k])), int(ts[k])))
+    return scores(predicted, gt[rows])
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--dataset", type=Path, required=True, help="folder of sequence directories")
+    parser.add_argument("--weights", nargs="*", default=[], metavar="LABEL=PATH")
+    parser.add_argument("--tracker", default="fast", help="tracker preset (default fast)")
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+    paths = sorted(p for p in args.dataset.iterdir() if is_sequence_dir(p))
+    print(f"{'network':24s} {'sequence':24s} {'mean IoU':>9s} {'within':>7s}")
+    for item in ["previous GT box=", *args.weights]:
+        label, _, weights = item.partition("=")
+        tracker = SiamEventTracker.from_pretrained(args.tracker, weights=weights, num_threads=args.threads) \
+            if weights else None
+        per_sequence = []
+        for path in paths:
+            per_sequence.append(one_step(tracker, Sequence(path)))
+            print(f"{label:24s} {path.name:24s} {per_sequence[-1][0]:9.3f} {per_sequence[-1][1]:7.3f}", flush=True)
+        mean_iou, within = np.mean(per_sequence, axis=0)
+        print(f"{label:24s} {'mean':24s} {mean_iou:9.3f} {within:7.3f}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
