@@ -9,7 +9,11 @@ network and sequence it prints the mean IoU of the update's box with the GT box 
 share of updates whose centre error is under half the target's size (sqrt(w h) / 2), and,
 first, the same for the previous GT box itself (a tracker that never moves).
 
-    python experiments/one_step.py --dataset /work/out/val_sim --weights shipped=src/siamevent/weights/fast/model.pt other=runs/x/best.pt
+    python experiments/one_step.py --dataset /work/out/val_sim --weights shipped=src/siamevent/weights/fast/model.pt other=runs/x/best.pt \
+        --siamfc "SiamFC frames=src/siamevent/weights/siamfc/model.pt"
+
+``--siamfc`` scores SiamFC on the clean frames the same way (the frame of each GT row), with the
+same tracker preset.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from siamevent.baselines.siamfc_frames import SiamFCFrameTracker
 from siamevent.data.sequence import Sequence, is_sequence_dir
 from siamevent.evaluation.metrics import center_error, iou
 from siamevent.tracking.siamevent_tracker import SiamEventTracker
@@ -53,22 +58,39 @@ def one_step(tracker: SiamEventTracker | None, sequence: Sequence) -> tuple[floa
     return scores(predicted, gt[rows])
 
 
+def one_step_frames(tracker: SiamFCFrameTracker, sequence: Sequence) -> tuple[float, float]:
+    """:func:`one_step` for SiamFC on the sequence's clean frames."""
+    import cv2
+
+    gt, frames = sequence.groundtruth, sequence.frame_paths()
+    rows = scored_rows(sequence)
+    tracker.init_frame(cv2.imread(str(frames[0]), cv2.IMREAD_COLOR), sequence.init_box)
+    predicted = []
+    for k in rows:
+        tracker.place(gt[k - 1])
+        predicted.append(tracker.update_frame(cv2.imread(str(frames[k]), cv2.IMREAD_COLOR)))
+    return scores(predicted, gt[rows])
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--dataset", type=Path, required=True, help="folder of sequence directories")
     parser.add_argument("--weights", nargs="*", default=[], metavar="LABEL=PATH")
+    parser.add_argument("--siamfc", nargs="*", default=[], metavar="LABEL=PATH", help="SiamFC frames networks")
     parser.add_argument("--tracker", default="fast", help="tracker preset (default fast)")
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
     paths = sorted(p for p in args.dataset.iterdir() if is_sequence_dir(p))
     print(f"{'network':24s} {'sequence':24s} {'mean IoU':>9s} {'within':>7s}")
-    for item in ["previous GT box=", *args.weights]:
-        label, _, weights = item.partition("=")
-        tracker = SiamEventTracker.from_pretrained(args.tracker, weights=weights, num_threads=args.threads) \
-            if weights else None
+    runs = [("previous GT box", None, one_step)]
+    runs += [(label, SiamEventTracker.from_pretrained(args.tracker, weights=weights, num_threads=args.threads),
+              one_step) for label, _, weights in (item.partition("=") for item in args.weights)]
+    runs += [(label, SiamFCFrameTracker(weights=weights, config=args.tracker), one_step_frames)
+             for label, _, weights in (item.partition("=") for item in args.siamfc)]
+    for label, tracker, score in runs:
         per_sequence = []
         for path in paths:
-            per_sequence.append(one_step(tracker, Sequence(path)))
+            per_sequence.append(score(tracker, Sequence(path)))
             print(f"{label:24s} {path.name:24s} {per_sequence[-1][0]:9.3f} {per_sequence[-1][1]:7.3f}", flush=True)
         mean_iou, within = np.mean(per_sequence, axis=0)
         print(f"{label:24s} {'mean':24s} {mean_iou:9.3f} {within:7.3f}", flush=True)

@@ -317,6 +317,23 @@ def test_track_yields_one_finite_box_per_timestamp(square):
     assert all(r[2] >= 0 for r in rows)
 
 
+def test_place_moves_the_target_and_keeps_the_template(square):
+    """One-step evaluation (experiments/one_step.py): an update from a placed box equals the same
+    update of a tracker that arrived at that box by tracking."""
+    stream, boxes, ts = square
+    tracked = make_tracker()
+    rows = list(tracked.track(stream, boxes[0], ts[:3]))
+    placed = make_tracker()
+    with pytest.raises(TrackingError, match="place\\(\\) before init"):
+        placed.place(boxes[1], int(ts[1]))
+    placed.init(placed.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+    placed.place(rows[1][1], int(ts[1]))
+    assert placed.box == pytest.approx(rows[1][1])
+    assert placed.update(placed.window(stream, int(ts[1]), int(ts[2])), int(ts[2])) == pytest.approx(rows[2][1])
+    placed.place((-50.0, 10.0, 20.0, 20.0), int(ts[2]))  # clamped as init clamps: the centre stays on the sensor
+    assert placed.box[0] + placed.box[2] / 2 == 0.0
+
+
 def test_empty_window_keeps_the_box(square):
     stream, boxes, ts = square
     for edge_detector in (True, False):

@@ -18,6 +18,7 @@ import os
 import numpy as np
 
 from siamevent.crops import crop_image
+from siamevent.errors import TrackingError
 from siamevent.geometry import check_box, search_region_size, target_region_size
 from siamevent.tracking.base import FrameTracker
 
@@ -61,6 +62,13 @@ class SiamFCFrameTracker(FrameTracker):
         rw, rh = target_region_size(w, h)
         self.locator.set_template(image_tensor(crop_image(image, cx, cy, rw, rh, self.exemplar_size)))
         self._state = (cx, cy, w, h)
+
+    def place(self, box) -> None:
+        """Put the target at ``box``, keeping the template (one-step evaluation, ``experiments/one_step.py``)."""
+        if self._state is None:
+            raise TrackingError("place() before init_frame(): call init_frame(image, box) first")
+        x, y, w, h = check_box(box)
+        self._state = (x + w / 2, y + h / 2, w, h)
 
     def update_frame(self, image: np.ndarray) -> tuple[float, float, float, float]:
         cx, cy, w, h = self._state
