@@ -101,6 +101,9 @@ VARIANTS = {
     # land 0.2 target sizes off where the frames network lands within 0.05
     "count2-mean-r1": ([*COUNT2_MEAN, "train.label_radius=1"], "siamfc"),
     "count2-mean-r2": ([*COUNT2_MEAN, "train.label_radius=2"], "siamfc"),
+    "count2-mean-r1-seed1": ([*COUNT2_MEAN, "train.label_radius=1", "train.seed=1"], "siamfc"),
+    "count2-mean-r05": ([*COUNT2_MEAN, "train.label_radius=0.5"], "siamfc"),
+    # (run in session 7 from the session 4-6 weights, which SHIPPED_FAST then named; its best.pt ships since)
     "shipped-r1": ([*COUNT2_MEAN, "train.label_radius=1"], str(SHIPPED_FAST)),
     # search events warped to the window's end along the sharpest global motion (contrast maximisation)
     "count2-mean-mc": ([*COUNT2_MEAN, "train.pairs.motion_compensation=true", "val:motion_compensation=true"],
