@@ -103,6 +103,8 @@ VARIANTS = {
     "count2-mean-r2": ([*COUNT2_MEAN, "train.label_radius=2"], "siamfc"),
     "count2-mean-r1-seed1": ([*COUNT2_MEAN, "train.label_radius=1", "train.seed=1"], "siamfc"),
     "count2-mean-r05": ([*COUNT2_MEAN, "train.label_radius=0.5"], "siamfc"),
+    # the session-7 weights (stage 3, R = 1) trained on with the centre cell alone as the target
+    "shipped-r05": ([*COUNT2_MEAN, "train.label_radius=0.5"], str(SHIPPED_FAST)),
     # (run in session 7 from the session 4-6 weights, which SHIPPED_FAST then named; its best.pt ships since)
     "shipped-r1": ([*COUNT2_MEAN, "train.label_radius=1"], str(SHIPPED_FAST)),
     # search events warped to the window's end along the sharpest global motion (contrast maximisation)
