@@ -117,14 +117,19 @@ def test_input_normalisations():
         ModelConfig(representation="frames", input_norm="log")
 
 
+def frames_checkpoint(split_dir: Path, path: Path, seed: int) -> tuple[SiamEventNet, Path]:
+    """A random frames network (SiamFC's input) of the tiny crops, saved at ``path``."""
+    config = tiny_config(split_dir).replace(model=ModelConfig(
+        representation="frames", exemplar_size=95, instance_size=127, width_mult=0.25))
+    torch.manual_seed(seed)
+    net = SiamEventNet(config.model)
+    return net, save_checkpoint(path, net, config)
+
+
 def test_init_backbone_transfers_a_frames_network_into_an_event_network(split_dir, tmp_path):
     from siamevent.training.trainer import _load_backbone
 
-    frames_config = tiny_config(split_dir).replace(model=ModelConfig(
-        representation="frames", exemplar_size=95, instance_size=127, width_mult=0.25))
-    torch.manual_seed(3)
-    frames_net = SiamEventNet(frames_config.model)
-    path = save_checkpoint(tmp_path / "frames.pt", frames_net, frames_config)
+    frames_net, path = frames_checkpoint(split_dir, tmp_path / "frames.pt", seed=3)
     event_net = SiamEventNet(tiny_config(split_dir).model)
     fresh = _load_backbone(event_net, str(path))
     assert fresh == []  # every tensor came from the checkpoint, conv1 adapted
@@ -141,10 +146,7 @@ def test_init_backbone_gives_a_signed_representation_the_frames_filters_with_eac
     """decay2's [OFF, ON] channels hold a signed image: conv1 starts as the frames filter on ON - OFF."""
     from siamevent.training.trainer import _load_backbone
 
-    frames_config = tiny_config(split_dir).replace(model=ModelConfig(
-        representation="frames", exemplar_size=95, instance_size=127, width_mult=0.25))
-    torch.manual_seed(4)
-    path = save_checkpoint(tmp_path / "frames.pt", SiamEventNet(frames_config.model), frames_config)
+    _, path = frames_checkpoint(split_dir, tmp_path / "frames.pt", seed=4)
     counts = SiamEventNet(tiny_config(split_dir).model.replace(representation="count2"))
     leaky = SiamEventNet(tiny_config(split_dir).model.replace(representation="decay2"))
     assert _load_backbone(counts, str(path)) == [] and _load_backbone(leaky, str(path)) == []
@@ -163,11 +165,7 @@ def test_a_frames_template_branch_is_trained_frozen_and_tracks_from_the_first_fr
     from siamevent.tracking.siamevent_tracker import SiamEventTracker
     from siamevent.training.trainer import _load_backbone, train
 
-    frames_config = tiny_config(split_dir).replace(model=ModelConfig(
-        representation="frames", exemplar_size=95, instance_size=127, width_mult=0.25))
-    torch.manual_seed(4)
-    frames_net = SiamEventNet(frames_config.model)
-    frames_path = save_checkpoint(tmp_path / "frames.pt", frames_net, frames_config)
+    frames_net, frames_path = frames_checkpoint(split_dir, tmp_path / "frames.pt", seed=4)
     config = tiny_config(split_dir, epochs=1, epoch_size=8, data_split="train", init_backbone=str(frames_path),
                          pairs={"edge_init": False, "search_window_gt_interval": True, "max_gap_us": 200_000,
                                 "min_events": 5})
@@ -197,11 +195,7 @@ def test_a_frames_template_branch_is_trained_frozen_and_tracks_from_the_first_fr
 def test_frozen_layers_keep_their_start_weights_while_the_rest_and_batchnorm_statistics_learn(split_dir, tmp_path):
     from siamevent.training.trainer import train
 
-    frames_config = tiny_config(split_dir).replace(model=ModelConfig(
-        representation="frames", exemplar_size=95, instance_size=127, width_mult=0.25))
-    torch.manual_seed(5)
-    frames_net = SiamEventNet(frames_config.model)
-    frames_path = save_checkpoint(tmp_path / "frames.pt", frames_net, frames_config)
+    frames_net, frames_path = frames_checkpoint(split_dir, tmp_path / "frames.pt", seed=5)
     frozen = ("backbone.conv3", "backbone.conv4", "backbone.conv5")
     config = tiny_config(split_dir, epochs=1, epoch_size=8, data_split="train", init_backbone=str(frames_path),
                          frozen_layers=frozen)

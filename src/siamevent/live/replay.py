@@ -5,8 +5,8 @@ Any file siamevent reads (or a sequence directory) is read chunk by chunk with
 The server waits for its first client before sending, so nothing is lost. Events
 are then sent when the wall clock reaches their time (times ``1 / speed``), in
 packets at least :data:`PACKET_S` of wall time apart (a camera's USB transfers group
-events the same way; at millions of events a second, sending whatever is due at
-each turn of the loop made packets of 50 events and kept a core busy). With ``loop`` the file repeats,
+events the same way; at millions of events a second, sending whatever was due at
+each turn of the loop made packets of 50 events). With ``loop`` the file repeats,
 each pass shifted so the stream's time keeps increasing.
 
 dv-processing builds an ``EventStore`` one event at a time (about 0.5 us per event

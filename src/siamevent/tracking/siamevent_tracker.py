@@ -210,14 +210,19 @@ class SiamEventTracker(EventTracker):
                 f"the event stream has no sensor size ({width}x{height}); "
                 "pass width/height when reading the events"
             )
-        cx, cy, w, h = clamp_state(x + w / 2.0, y + h / 2.0, w, h, self._sensor,
-                                   self.config.min_target_size)
-        self._center, self._size = (cx, cy), (w, h)
-        self._t_last = int(t_us)
+        cx, cy, w, h = self._move_to((x, y, w, h), t_us)
         self.deferred_template = None
         self.num_updates = 0
         self.num_skipped = 0
         self.num_held = 0
+        return cx, cy, w, h
+
+    def _move_to(self, box, t_us: int) -> tuple[float, float, float, float]:
+        """The target state at the checked ``box``, clamped to the sensor, at time ``t_us``."""
+        x, y, w, h = box
+        cx, cy, w, h = clamp_state(x + w / 2.0, y + h / 2.0, w, h, self._sensor, self.config.min_target_size)
+        self._center, self._size = (cx, cy), (w, h)
+        self._t_last = int(t_us)
         return cx, cy, w, h
 
     def place(self, box, t_us: int) -> None:
@@ -225,10 +230,7 @@ class SiamEventTracker(EventTracker):
         ``experiments/one_step.py`` re-centres the tracker on the previous GT box before each update)."""
         if self._t_last is None:
             raise TrackingError("place() before init(): call init(events, box, t_us) first")
-        x, y, w, h = check_box(box, "place box")
-        cx, cy, w, h = clamp_state(x + w / 2.0, y + h / 2.0, w, h, self._sensor, self.config.min_target_size)
-        self._center, self._size = (cx, cy), (w, h)
-        self._t_last = int(t_us)
+        self._move_to(check_box(box, "place box"), t_us)
 
     def update(self, events: EventStream, t_us: int) -> tuple[float, float, float, float]:
         if self._t_last is None:

@@ -113,11 +113,11 @@ class PairForward(nn.Module):
 
 def _freeze(net: nn.Module, names: tuple[str, ...]) -> None:
     """Take the parameters of the modules ``names`` (``train.frozen_layers``) out of training."""
-    known = [name for name, module in net.named_modules() if name and any(True for _ in module.parameters())]
     for name in names:
         try:
             module = net.get_submodule(name)
         except AttributeError:
+            known = [n for n, m in net.named_modules() if n and any(True for _ in m.parameters())]
             raise ConfigError(f"train.frozen_layers: the network has no module {name!r}; "
                               f"modules with weights: {', '.join(known)}") from None
         module.requires_grad_(False)
