@@ -13,9 +13,9 @@ replay --speed S`` on a free loopback port and runs the live loop
 * update p99 wall / cpu: an update's wall time against its thread's CPU time (a wide gap: waiting for a core);
 * the replay server's send lag p99 (how late it sent events against their schedule);
 * CPU seconds of the three processes over the run (the server, the child reader, the tracking
-  process, all threads of each) against its wall time: on two cores they compete for CPU, and
-  dv-processing's ``NetworkWriter`` keeps most of a core busy in the server at any event rate,
-  even with nothing to send, where a camera's driver would not.
+  process, all threads of each) against its wall time: on two cores they compete for CPU. (Until
+  session 8 the server was dv-processing's ``NetworkWriter``, which kept a core busy at any event
+  rate; it is now siamevent's own socket server, ``siamevent.live.server``.)
 
 Each speed runs once per ``--readers`` entry: the input read in a child process (``process``, the
 default of ``siamevent track dv://...``) and on a thread of the tracking process (``thread``), back
@@ -28,8 +28,8 @@ The init box is the sequence's first GT row, used at the first event; the figure
     python benchmarks/bench_live.py --recording SEQ/events.h5 --init x,y,w,h --aedat4
 
 ``--aedat4`` first writes a recording of another format to AEDAT 4 in the work folder, as
-the default does: ``siamevent replay`` then sends dv-processing's own stores, which is what
-a DV user replaying a camera file gets, instead of converting events one by one.
+the default does, so the server reads a camera-format file as a DV user replaying a
+camera recording would.
 """
 
 from __future__ import annotations

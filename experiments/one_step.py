@@ -26,6 +26,7 @@ import numpy as np
 from siamevent.baselines.siamfc_frames import SiamFCFrameTracker
 from siamevent.data.sequence import Sequence, is_sequence_dir
 from siamevent.evaluation.metrics import center_error, iou
+from siamevent.tracking.config import parse_tracker_overrides
 from siamevent.tracking.siamevent_tracker import SiamEventTracker
 
 
@@ -78,14 +79,18 @@ def main() -> int:
     parser.add_argument("--weights", nargs="*", default=[], metavar="LABEL=PATH")
     parser.add_argument("--siamfc", nargs="*", default=[], metavar="LABEL=PATH", help="SiamFC frames networks")
     parser.add_argument("--tracker", default="fast", help="tracker preset (default fast)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="tracker option for every network, e.g. window_mode=duration (repeatable)")
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
+    overrides = parse_tracker_overrides(args.overrides)
     paths = sorted(p for p in args.dataset.iterdir() if is_sequence_dir(p))
     print(f"{'network':24s} {'sequence':24s} {'mean IoU':>9s} {'within':>7s}")
     runs = [("previous GT box", None, one_step)]
-    runs += [(label, SiamEventTracker.from_pretrained(args.tracker, weights=weights, num_threads=args.threads),
+    runs += [(label, SiamEventTracker.from_pretrained(args.tracker, weights=weights, num_threads=args.threads,
+                                                             **overrides),
               one_step) for label, _, weights in (item.partition("=") for item in args.weights)]
-    runs += [(label, SiamFCFrameTracker(weights=weights, config=args.tracker), one_step_frames)
+    runs += [(label, SiamFCFrameTracker(weights=weights, config=args.tracker, **overrides), one_step_frames)
              for label, _, weights in (item.partition("=") for item in args.siamfc)]
     for label, tracker, score in runs:
         per_sequence = []

@@ -10,7 +10,6 @@ milliseconds even on a busy machine: what they check is the loop, not the tracke
 from __future__ import annotations
 
 import json
-import os
 import queue
 import signal
 import socket
@@ -25,7 +24,7 @@ import torch
 
 from siamevent.cli import main
 from siamevent.data.sequence import read_boxes
-from siamevent.events.io import describe_events, iter_event_chunks, read_events
+from siamevent.events.io import describe_events, read_events
 from siamevent.live import INSTALL_HINT, LiveStreamError, require_dv
 from siamevent.live.loop import UpdateClock, box_line, run_live
 from siamevent.live.replay import PACKET_S
@@ -290,26 +289,6 @@ def test_aedat4_through_dv_processing_matches_our_reader(shared_data):
                 "sum_x", "sum_y", "event_rate_hz"):
         assert summary[key] == info[key], key
     assert int((theirs.t - theirs.t_first).sum()) == info["sum_t_minus_first"]
-
-
-@needs_dv
-def test_replay_sends_an_aedat4_files_own_stores_event_for_event(shared_data):
-    import dv_processing as dv
-
-    from siamevent.live.replay import _native_batches
-
-    path = shared_data.joinpath(*TONIC)
-    ours = read_events(path)
-    first = next(iter_event_chunks(path, 1000))
-    batches = list(_native_batches(dv, path, first))
-    sent = [take(0, len(times)).numpy() for times, take in batches]
-    assert sum(len(b) for b in sent) == len(ours)
-    for field, theirs in (("t", "timestamp"), ("x", "x"), ("y", "y"), ("p", "polarity")):
-        np.testing.assert_array_equal(np.concatenate([b[theirs] for b in sent]).astype(np.int64),
-                                      getattr(ours, field).astype(np.int64))
-    times, take = batches[0]
-    assert take(2, 7).size() == 5 and take(2, 7).getLowestTime() == times[2]
-    assert _native_batches(dv, shared_data.joinpath(*RPG), first) is None  # other formats convert
 
 
 @needs_dv

@@ -13,7 +13,8 @@ def register(subparsers) -> None:
             "Serve FILE (any event file siamevent reads, or a sequence directory) on dv://HOST:PORT as a "
             "DV network event stream with the file's sensor size, paced in real time (x --speed). "
             "Waits for the first client before sending. Prints a summary when the file ends (or on "
-            "Ctrl-C / SIGTERM); needs dv-processing (pip install \"siamevent[live]\")."
+            "Ctrl-C / SIGTERM). Clients read it with dv-processing (dv.io.NetworkReader) "
+            "or siamevent track dv://HOST:PORT."
         ),
     )
     parser.add_argument("input", metavar="FILE", help="event file or sequence directory")
@@ -27,8 +28,6 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import json
-    import os
-    import sys
 
     from siamevent.live.replay import serve_recording
 
@@ -44,8 +43,4 @@ def run(args: argparse.Namespace) -> int:
           f"(stopped: {summary['stopped']})")
     if args.json:
         print(json.dumps(summary))
-    sys.stdout.flush()
-    sys.stderr.flush()
-    # The NetworkWriter cannot be destroyed while a client is connected (siamevent.live.replay);
-    # ending the process closes its sockets, and the clients then see the end of the stream.
-    os._exit(0)
+    return 0

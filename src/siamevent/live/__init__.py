@@ -7,9 +7,11 @@
   ``t_first + k * N`` ms on the stream's clock, skipping to the newest due update
   when the tracker falls behind, with a bounded event buffer.
 * :mod:`siamevent.live.replay` serves any recording siamevent reads as a DV
-  network stream, paced in real time.
+  network stream, paced in real time, through :mod:`siamevent.live.server`, which
+  writes dv-processing's wire format (:mod:`siamevent.live.dv_protocol`) itself.
 
-dv-processing (``pip install "siamevent[live]"``) is imported on first use only.
+dv-processing (``pip install "siamevent[live]"``) is imported on first use only, and
+only to read streams and cameras: the replay server does not need it.
 """
 
 from __future__ import annotations

@@ -1,26 +1,16 @@
-"""Serve a recording as a DV network event stream (``dv.io.NetworkWriter``), paced in real time.
+"""Serve a recording as a DV network event stream, paced in real time.
 
 Any file siamevent reads (or a sequence directory) is read chunk by chunk with
-:func:`siamevent.events.io.iter_event_chunks` and sent with the file's sensor size.
-The server waits for its first client before sending, so nothing is lost. Events
-are then sent when the wall clock reaches their time (times ``1 / speed``), in
-packets at least :data:`PACKET_S` of wall time apart (a camera's USB transfers group
-events the same way; at millions of events a second, sending whatever was due at
-each turn of the loop made packets of 50 events). With ``loop`` the file repeats,
-each pass shifted so the stream's time keeps increasing.
-
-dv-processing builds an ``EventStore`` one event at a time (about 0.5 us per event
-on one core), so a server converting decoded events keeps up with about 2 M events per
-second of wall time. An AEDAT 4 file is therefore read by dv-processing itself
-(``MonoCameraRecording``) and its stores are sent as they are, which costs next to no
-CPU (its first pass; a ``--loop`` pass shifts times, so it converts).
-:func:`serve_recording` reports how late it sent (``send_lag_*``).
-
-The writer is deliberately never destroyed: ``NetworkWriter``'s destructor calls its
-Python error callback from its own I/O thread while the destroying thread holds the
-GIL, which deadlocks when a client is still connected (dv-processing 2.0.4). The
-process must end with ``os._exit`` instead, which closes the sockets; ``siamevent
-replay`` does so after printing its summary.
+:func:`siamevent.events.io.iter_event_chunks` and sent with the file's sensor size, in
+dv-processing's wire format, by :class:`~siamevent.live.server.EventStreamServer`
+(plain sockets: dv-processing's own ``NetworkWriter`` keeps a core busy, and on a
+2-core machine that core is the tracker's). The server waits for its first client
+before sending, so nothing is lost. Events are then sent when the wall clock reaches
+their time (times ``1 / speed``), in packets at least :data:`PACKET_S` of wall time
+apart (a camera's USB transfers group events the same way; at millions of events a
+second, sending whatever was due at each turn of the loop made packets of 50 events).
+With ``loop`` the file repeats, each pass shifted so the stream's time keeps increasing.
+:func:`serve_recording` reports how late it sent (``send_lag_*``) and its CPU time.
 """
 
 from __future__ import annotations
@@ -32,17 +22,17 @@ import time
 import numpy as np
 
 from siamevent.errors import SiamEventError
-from siamevent.events.io import DEFAULT_CHUNK_SIZE, iter_event_chunks
-from siamevent.live import LiveStreamError, require_dv
+from siamevent.events.io import iter_event_chunks
+from siamevent.live import LiveStreamError
 from siamevent.live.loop import StopSignals
-from siamevent.live.sources import events_to_dv, resolve_host
+from siamevent.live.server import EventStreamServer
+from siamevent.live.sources import resolve_host
 
 #: the shortest wall time between two packets: groups events instead of sending them one by one
 PACKET_S = 0.001
-#: how long the server waits, once the file is sent, for its queue to drain to the clients
-DRAIN_TIMEOUT_S = 10.0
-#: writers kept alive until the process ends (see the module docstring)
-_OPEN_WRITERS: list = []
+#: events read from the file at a time: small, so reading never holds packets back (a chunk of
+#: 1 M events of AEDAT 4 took up to 138 ms to decode, 20 k events at most 2 ms)
+READ_CHUNK_EVENTS = 20_000
 
 
 def _check_options(port: int, speed: float) -> None:
@@ -52,52 +42,27 @@ def _check_options(port: int, speed: float) -> None:
         raise LiveStreamError(f"--speed must be a positive number, got {speed}")
 
 
-def _numpy_batch(chunk, offset: int):
-    """``(times, take)`` of a decoded chunk: ``take(i, j)`` converts events i..j-1 to a dv store."""
-    events = chunk.events
-    if offset:
-        events = events.copy()
-        events["t"] += offset
-    return events["t"], lambda i, j: events_to_dv(events[i:j])
-
-
-def _native_batches(dv, path, first):
-    """The ``(times, take)`` batches of an AEDAT 4 file read by dv-processing itself, whose
-    stores are sent as they are, with no event-by-event conversion; None for other files
-    (or when dv-processing cannot open it as a one-camera recording)."""
-    from siamevent.events.io import resolve_event_file
-
-    resolved = resolve_event_file(path)
-    if resolved.suffix.lower() != ".aedat4":
-        return None
-    try:
-        recording = dv.io.MonoCameraRecording(str(resolved))
-        if not recording.isEventStreamAvailable() or recording.getEventResolution() != (first.width, first.height):
-            return None
-    except RuntimeError:
-        return None
-
-    def batches():
-        while True:
-            store = recording.getNextEventBatch()
-            if store is None:
-                return
-            yield store.timestamps(), lambda i, j, store=store: store.slice(i, j - i)
-
-    return batches()
+def _shifted(chunks, offset: int):
+    """The event arrays of ``chunks``, their times shifted by ``offset``."""
+    for chunk in chunks:
+        events = chunk.events
+        if offset:
+            events = events.copy()
+            events["t"] += offset
+        yield events
 
 
 def serve_recording(path: str | os.PathLike, port: int, *, host: str = "127.0.0.1", speed: float = 1.0,
-                    loop: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZE, on_listening=None) -> dict:
+                    loop: bool = False, chunk_size: int = READ_CHUNK_EVENTS, on_listening=None) -> dict:
     """Serve ``path`` on ``dv://host:port`` until the file ends (or forever with ``loop``), SIGINT or SIGTERM.
 
     ``on_listening(info)`` is called once the server listens, before it waits for a
     client; ``info`` has ``url``, ``width``, ``height``. Returns ``{"events",
     "packets", "passes", "seconds", "send_lag_p99_ms", "send_lag_max_ms", "stopped",
-    "url", "cpu_s"}``; ``seconds`` runs from the first client's arrival, ``cpu_s`` is
-    the CPU time of the serving process (all its threads, its start included).
+    "url", "cpu_s", "dropped_clients"}``; ``seconds`` runs from the first client's
+    arrival, ``cpu_s`` is the CPU time of the serving process (all its threads, its
+    start included), ``dropped_clients`` counts the clients that went away or stalled.
     """
-    dv = require_dv()
     _check_options(port, speed)
     url = f"dv://{host}:{port}"
     chunks = iter_event_chunks(path, chunk_size)
@@ -107,24 +72,26 @@ def serve_recording(path: str | os.PathLike, port: int, *, host: str = "127.0.0.
     if first is None:
         raise SiamEventError(f"{path}: holds no events; nothing to replay")
     width, height = first.width, first.height
-    native = _native_batches(dv, path, first)
-    definition = dv.io.Stream.EventStream(0, "events", "siamevent-replay", (int(width), int(height)))
-    errors = []
     try:
-        writer = dv.io.NetworkWriter(resolve_host(host, url), int(port), definition,
-                                     errorMessageCallback=lambda code, message: errors.append(message))
-    except RuntimeError as exc:
-        raise LiveStreamError(f"{url}: cannot listen ({str(exc).split(' [')[0]})") from None
-    _OPEN_WRITERS.append(writer)
-    if on_listening is not None:
-        on_listening({"url": url, "width": width, "height": height})
+        server = EventStreamServer(resolve_host(host, url), port, width, height, source="siamevent-replay")
+    except OSError as exc:
+        raise LiveStreamError(f"{url}: cannot listen ({exc.strerror or exc})") from None
+    try:
+        if on_listening is not None:
+            on_listening({"url": url, "width": width, "height": height})
+        return {**_serve(server, path, first, chunks, speed, loop, chunk_size), "url": url}
+    finally:
+        server.close()
 
+
+def _serve(server: EventStreamServer, path, first, chunks, speed: float, loop: bool, chunk_size: int) -> dict:
+    """:func:`serve_recording`'s pacing loop, from the first client to the end (or a stop signal)."""
     summary = {"events": 0, "packets": 0, "passes": 0, "seconds": 0.0, "send_lag_p99_ms": None,
-               "send_lag_max_ms": None, "stopped": "", "url": url}
+               "send_lag_max_ms": None, "stopped": ""}
     lags = []
     with StopSignals() as signals:
-        while writer.getClientCount() == 0 and signals.reason is None:
-            time.sleep(0.005)
+        while server.client_count == 0 and signals.reason is None:
+            server.accept(timeout_s=0.05)
         wall0 = time.monotonic()
         t0 = first.t_first
         offset = 0  # added to the file's times in passes after the first
@@ -133,13 +100,13 @@ def serve_recording(path: str | os.PathLike, port: int, *, host: str = "127.0.0.
         while signals.reason is None:
             pass_first = pass_last = None
             if summary["passes"] == 0:
-                batches = native if native is not None else itertools.chain(
-                    [_numpy_batch(first, 0)], (_numpy_batch(c, 0) for c in chunks))
+                batches = _shifted(itertools.chain([first], chunks), 0)
             else:
-                batches = (_numpy_batch(c, offset) for c in iter_event_chunks(path, chunk_size))
-            for times, take in batches:
-                if not len(times):
+                batches = _shifted(iter_event_chunks(path, chunk_size), offset)
+            for events in batches:
+                if not len(events):
                     continue
+                times = np.ascontiguousarray(events["t"])  # searchsorted would copy a strided view per call
                 pass_first = int(times[0]) if pass_first is None else pass_first
                 pass_last = int(times[-1])
                 i = 0
@@ -152,7 +119,7 @@ def serve_recording(path: str | os.PathLike, port: int, *, host: str = "127.0.0.
                     j = int(np.searchsorted(times, stream_now, side="right"))
                     if j > i:
                         lags.append(now - (wall0 + (int(times[i]) - t0) / us_per_s))
-                        writer.writeEvents(take(i, j))
+                        server.send_events(events[i:j])
                         summary["events"] += j - i
                         summary["packets"] += 1
                         i = j
@@ -168,9 +135,7 @@ def serve_recording(path: str | os.PathLike, port: int, *, host: str = "127.0.0.
         summary["seconds"] = round(time.monotonic() - wall0, 3)
         summary["cpu_s"] = round(time.process_time(), 3)
         summary["stopped"] = signals.reason or "end of file"
-        deadline = time.monotonic() + DRAIN_TIMEOUT_S
-        while writer.getQueuedPacketCount() > 0 and time.monotonic() < deadline and signals.reason is None:
-            time.sleep(0.01)
+        summary["dropped_clients"] = server.dropped
     if lags:
         lag_ms = np.asarray(lags) * 1000.0
         summary["send_lag_p99_ms"] = round(float(np.percentile(lag_ms, 99)), 2)
