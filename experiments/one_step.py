@@ -9,6 +9,10 @@ network and sequence it prints the mean IoU of the update's box with the GT box 
 share of updates whose centre error is under half the target's size (sqrt(w h) / 2), and,
 first, the same for the previous GT box itself (a tracker that never moves).
 
+``--horizon H`` puts the tracker back on the GT box every H rows only, so drift over up to H
+updates counts, while a lost target costs at most H - 1 rows; the floor is then the GT box of
+the last restart, kept.
+
     python experiments/one_step.py --dataset /work/out/val_sim --weights shipped=src/siamevent/weights/fast/model.pt other=runs/x/best.pt \
         --siamfc "SiamFC frames=src/siamevent/weights/siamfc/model.pt"
 
@@ -44,32 +48,46 @@ def scores(predicted, truth) -> tuple[float, float]:
     return float(iou(predicted, truth).mean()), float((center_error(predicted, truth) <= half_size).mean())
 
 
-def one_step(tracker: SiamEventTracker | None, sequence: Sequence) -> tuple[float, float]:
-    """The scores of ``tracker``'s updates, each from the previous GT box; None: that box itself."""
+def one_step(tracker: SiamEventTracker | None, sequence: Sequence, horizon: int = 1) -> tuple[float, float]:
+    """The scores of ``tracker``'s updates, each from the previous GT box; None: that box itself
+    (with a horizon, the GT box of the last restart).
+
+    With ``horizon`` H > 1 the tracker is put back on the GT box every H rows only, and follows
+    its own boxes in between: every update is scored at most H - 1 updates after a restart."""
     gt, ts = sequence.groundtruth, sequence.timestamps_us
     rows = scored_rows(sequence)
-    if tracker is None:
-        return scores(gt[[k - 1 for k in rows]], gt[rows])
+    if tracker is None:  # the GT box of the last restart, kept
+        kept, previous, start = [], None, None
+        for i, k in enumerate(rows):
+            if i % horizon == 0 or previous != k - 1:
+                start = k - 1
+            kept.append(start)
+            previous = k
+        return scores(gt[kept], gt[rows])
     stream = sequence.events()
     tracker.init_sequence(sequence, stream, sequence.init_box, int(ts[0]))
-    predicted = []
-    for k in rows:
-        tracker.place(gt[k - 1], int(ts[k - 1]))
+    predicted, previous = [], None
+    for i, k in enumerate(rows):
+        if i % horizon == 0 or previous != k - 1:
+            tracker.place(gt[k - 1], int(ts[k - 1]))
         predicted.append(tracker.update(tracker.window(stream, int(ts[k - 1]), int(ts[k])), int(ts[k])))
+        previous = k
     return scores(predicted, gt[rows])
 
 
-def one_step_frames(tracker: SiamFCFrameTracker, sequence: Sequence) -> tuple[float, float]:
+def one_step_frames(tracker: SiamFCFrameTracker, sequence: Sequence, horizon: int = 1) -> tuple[float, float]:
     """:func:`one_step` for SiamFC on the sequence's clean frames."""
     import cv2
 
     gt, frames = sequence.groundtruth, sequence.frame_paths()
     rows = scored_rows(sequence)
     tracker.init_frame(cv2.imread(str(frames[0]), cv2.IMREAD_COLOR), sequence.init_box)
-    predicted = []
-    for k in rows:
-        tracker.place(gt[k - 1])
+    predicted, previous = [], None
+    for i, k in enumerate(rows):
+        if i % horizon == 0 or previous != k - 1:
+            tracker.place(gt[k - 1])
         predicted.append(tracker.update_frame(cv2.imread(str(frames[k]), cv2.IMREAD_COLOR)))
+        previous = k
     return scores(predicted, gt[rows])
 
 
@@ -81,6 +99,8 @@ def main() -> int:
     parser.add_argument("--tracker", default="fast", help="tracker preset (default fast)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="tracker option for every network, e.g. window_mode=duration (repeatable)")
+    parser.add_argument("--horizon", type=int, default=1,
+                        help="put the tracker back on the GT box every H rows only (default 1: every update)")
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
     overrides = parse_tracker_overrides(args.overrides)
@@ -95,7 +115,7 @@ def main() -> int:
     for label, tracker, score in runs:
         per_sequence = []
         for path in paths:
-            per_sequence.append(score(tracker, Sequence(path)))
+            per_sequence.append(score(tracker, Sequence(path), args.horizon))
             print(f"{label:24s} {path.name:24s} {per_sequence[-1][0]:9.3f} {per_sequence[-1][1]:7.3f}", flush=True)
         mean_iou, within = np.mean(per_sequence, axis=0)
         print(f"{label:24s} {'mean':24s} {mean_iou:9.3f} {within:7.3f}", flush=True)

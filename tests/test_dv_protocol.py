@@ -11,6 +11,7 @@ import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -147,3 +148,51 @@ def test_a_busy_port_is_an_os_error():
             EventStreamServer(LOOPBACK, port, 10, 10, source="b")
     finally:
         first.close()
+
+
+def parse_stream(data: bytes) -> tuple[bytes, np.ndarray, int]:
+    """``(IOHeader, events, packets)`` of the bytes a client received."""
+    position = 4 + struct.unpack_from("<I", data)[0]
+    header, batches = data[:position], []
+    while position < len(data):
+        _, size = struct.unpack_from("<ii", data, position)
+        position += 8
+        count = struct.unpack_from("<I", data, position + 28)[0]
+        batches.append(np.frombuffer(data, dtype=WIRE_EVENT, count=count, offset=position + 32))
+        position += size
+    return header, np.concatenate(batches), len(batches)
+
+
+def test_replay_serves_a_file_without_dv_processing(shared_data, monkeypatch):
+    from siamevent.events.io import read_events
+    from siamevent.live.replay import serve_recording
+    from test_live import RPG
+
+    monkeypatch.setitem(sys.modules, "dv_processing", None)  # importing it now fails
+    path = shared_data.joinpath(*RPG)
+    port, received = free_port(), []
+
+    def client() -> None:  # connects as soon as the server listens, reads to the end of the stream
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                sock = socket.create_connection((LOOPBACK, port))
+                break
+            except ConnectionRefusedError:
+                assert time.monotonic() < deadline
+                time.sleep(0.01)
+        with sock:
+            sock.settimeout(30)
+            while chunk := sock.recv(1 << 16):
+                received.append(chunk)
+
+    reader = threading.Thread(target=client, daemon=True)
+    reader.start()
+    summary = serve_recording(path, port, host=LOOPBACK, speed=4.0)
+    reader.join(timeout=30)
+    header, events, packets = parse_stream(b"".join(received))
+    ours = read_events(path)
+    assert header == io_header(ours.width, ours.height, source="siamevent-replay")
+    assert summary["events"] == len(ours) and summary["packets"] == packets and summary["dropped_clients"] == 0
+    for field in ("t", "x", "y", "p"):
+        np.testing.assert_array_equal(events[field].astype(np.int64), getattr(ours, field).astype(np.int64))

@@ -129,8 +129,10 @@ _PRESETS = {
     "paper": {},
     # One scale: a third of the per-update network work, at the cost of a fixed box size.
     # The density cap keeps real videos' dense windows near the densities the shipped
-    # network was trained on (docs/tracking.md, "One update").
-    "fast": {"num_scales": 1, "max_search_density": 0.15},
+    # network was trained on (docs/tracking.md, "One update"). A cosine window a little
+    # stronger than the paper's 0.176 was chosen on `val` with the shipped weights
+    # (docs/results.md, "Session 8").
+    "fast": {"num_scales": 1, "max_search_density": 0.15, "window_influence": 0.22},
 }
 
 TRACKER_PRESETS = tuple(_PRESETS)
