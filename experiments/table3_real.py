@@ -107,6 +107,11 @@ VARIANTS = {
     "shipped-r05": ([*COUNT2_MEAN, "train.label_radius=0.5"], str(SHIPPED_FAST)),
     # (run in session 7 from the session 4-6 weights, which SHIPPED_FAST then named; its best.pt ships since)
     "shipped-r1": ([*COUNT2_MEAN, "train.label_radius=1"], str(SHIPPED_FAST)),
+    # (session 8, from the stage-3 weights that ship since session 7) R = 1 on, with and without
+    # the flips and search-event dropout of session 5's stage 3
+    "stage3-r1": ([*COUNT2_MEAN, "train.label_radius=1"], str(SHIPPED_FAST)),
+    "stage3-r1-aug": ([*COUNT2_MEAN, "train.label_radius=1", "train.pairs.flip_prob=0.5",
+                       "train.pairs.search_event_dropout=0.5"], str(SHIPPED_FAST)),
     # search events warped to the window's end along the sharpest global motion (contrast maximisation)
     "count2-mean-mc": ([*COUNT2_MEAN, "train.pairs.motion_compensation=true", "val:motion_compensation=true"],
                        "siamfc"),
