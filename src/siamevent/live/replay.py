@@ -75,7 +75,8 @@ def serve_recording(path: str | os.PathLike, port: int, *, host: str = "127.0.0.
     try:
         server = EventStreamServer(resolve_host(host, url), port, width, height, source="siamevent-replay")
     except OSError as exc:
-        raise LiveStreamError(f"{url}: cannot listen ({exc.strerror or exc})") from None
+        reason = os.strerror(exc.errno) if exc.errno else str(exc)
+        raise LiveStreamError(f"{url}: cannot listen ({reason})") from None
     try:
         if on_listening is not None:
             on_listening({"url": url, "width": width, "height": height})
