@@ -107,6 +107,9 @@ VARIANTS = {
     "shipped-r05": ([*COUNT2_MEAN, "train.label_radius=0.5"], str(SHIPPED_FAST)),
     # (run in session 7 from the session 4-6 weights, which SHIPPED_FAST then named; its best.pt ships since)
     "shipped-r1": ([*COUNT2_MEAN, "train.label_radius=1"], str(SHIPPED_FAST)),
+    # (session 8) soft Gaussian labels of sigma 1 and 0.7 cells instead of a disc
+    "count2-mean-g1": ([*COUNT2_MEAN, "train.label_sigma=1"], "siamfc"),
+    "count2-mean-g07": ([*COUNT2_MEAN, "train.label_sigma=0.7"], "siamfc"),
     # (session 8, from the stage-3 weights that ship since session 7) R = 1 on, with and without
     # the flips and search-event dropout of session 5's stage 3
     "stage3-r1": ([*COUNT2_MEAN, "train.label_radius=1"], str(SHIPPED_FAST)),

@@ -17,7 +17,7 @@ from siamevent.data.sequence import Sequence
 from siamevent.errors import CheckpointError, ConfigError
 from siamevent.events import EventStream
 from siamevent.training.checkpoint import load_model, save_checkpoint
-from siamevent.training.config import ExperimentConfig, ModelConfig, SceneSettings, preset
+from siamevent.training.config import ExperimentConfig, ModelConfig, SceneSettings, TrainConfig, preset
 from siamevent.training.losses import balanced_logistic_loss, balanced_weights, response_labels
 from siamevent.geometry import pixels_in_region
 from siamevent.training.pairs import GeneratorSource, PairSampler, TrainingPair, collate_pairs
@@ -111,6 +111,23 @@ def test_labels_mark_cells_within_radius_three():
     labels = response_labels(17, 3.0)
     assert labels[8, 8] == 1 and labels[8, 11] == 1 and labels[8, 12] == 0 and labels[10, 10] == 1
     assert int(labels.sum()) == 29  # lattice points with x^2 + y^2 <= 9
+
+
+def test_gaussian_labels_are_soft_and_weigh_the_cells_above_half_as_positives():
+    labels = response_labels(17, 3.0, sigma=1.0)
+    assert labels[8, 8] == 1 and float(labels[8, 9]) == pytest.approx(np.exp(-0.5))
+    assert float(labels[8, 10]) == pytest.approx(np.exp(-2.0)) and float(labels[0, 0]) < 1e-20
+    assert int((labels > 0.5).sum()) == 5  # the centre and its four neighbours
+    weights = balanced_weights(labels.expand(2, 1, 17, 17))
+    assert float(weights[labels.expand(2, 1, 17, 17) > 0.5].sum()) == pytest.approx(0.5)
+    peaked = torch.full((1, 1, 17, 17), -4.0)
+    peaked[..., 8, 8] = 4.0
+    off_centre = torch.roll(peaked, 1, dims=-1)
+    # the disc of radius 1 labels both peaks alike; the soft labels prefer the centred one
+    assert float(balanced_logistic_loss(peaked, 1.0)) == pytest.approx(float(balanced_logistic_loss(off_centre, 1.0)))
+    assert float(balanced_logistic_loss(peaked, sigma=1.0)) < float(balanced_logistic_loss(off_centre, sigma=1.0))
+    with pytest.raises(ConfigError, match="label_sigma"):
+        TrainConfig(label_sigma=-1.0)
 
 
 def test_balanced_loss_weights_half_positive_half_negative():

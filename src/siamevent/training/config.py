@@ -151,6 +151,9 @@ class TrainConfig(StrictConfig):
     weight_decay: float = 5e-4
     #: label radius R in response cells (paper: 3)
     label_radius: float = 3.0
+    #: > 0: soft labels exp(-d^2 / (2 sigma^2)) at distance d cells from the centre, in place of
+    #: the disc of ``label_radius``; the cells above 0.5 weigh as the positives
+    label_sigma: float = 0.0
     seed: int = 0
     num_workers: int = 0
     #: "generator" renders procedural scenes on the fly; "dataset" reads sequence dirs (--data)
@@ -219,6 +222,8 @@ class TrainConfig(StrictConfig):
                               "it needs source='dataset' (CLI: --data DIR)")
         if self.distill_weight < 0:
             raise ConfigError(f"TrainConfig.distill_weight={self.distill_weight} must be >= 0")
+        if not self.label_sigma >= 0:
+            raise ConfigError(f"TrainConfig.label_sigma={self.label_sigma} must be >= 0")
         if self.init_weights and self.init_backbone:
             raise ConfigError("TrainConfig: give init_weights or init_backbone, not both")
 

@@ -2,7 +2,9 @@
 
 Labels (paper Eq. 4): 1 for cells within ``radius`` (Euclidean, in response
 cells; the paper's R = 3) of the map centre, 0 elsewhere. siamfc-pytorch uses
-an L1 radius of 2 cells; we follow the paper.
+an L1 radius of 2 cells; we follow the paper. With ``sigma`` > 0 the labels are
+soft instead, exp(-d^2 / (2 sigma^2)) at distance d, so a peak one cell off costs
+more than one on the centre (the disc labels every cell inside it alike).
 
 Loss (paper Eq. 5): the logistic loss log(1 + exp(-P L)) with L in {-1, +1},
 which is exactly ``binary_cross_entropy_with_logits`` with labels in {0, 1}.
@@ -19,16 +21,20 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-_label_cache: dict[tuple[int, float], torch.Tensor] = {}
+_label_cache: dict[tuple[int, float, float], torch.Tensor] = {}
 
 
-def response_labels(size: int, radius: float) -> torch.Tensor:
-    """``(size, size)`` float32 map: 1 within ``radius`` cells of the centre, else 0."""
-    key = (int(size), float(radius))
+def response_labels(size: int, radius: float, sigma: float = 0.0) -> torch.Tensor:
+    """``(size, size)`` float32 map: 1 within ``radius`` cells of the centre, else 0; with
+    ``sigma`` > 0, exp(-d^2 / (2 sigma^2)) at distance d cells instead."""
+    key = (int(size), float(radius), float(sigma))
     if key not in _label_cache:
         coords = torch.arange(size, dtype=torch.float32) - (size - 1) / 2.0
-        dist = torch.sqrt(coords[:, None] ** 2 + coords[None, :] ** 2)
-        _label_cache[key] = (dist <= radius).to(torch.float32)
+        squared = coords[:, None] ** 2 + coords[None, :] ** 2
+        if sigma > 0:
+            _label_cache[key] = torch.exp(-squared / (2.0 * sigma * sigma))
+        else:
+            _label_cache[key] = (squared <= radius * radius).to(torch.float32)
     return _label_cache[key]
 
 
@@ -41,10 +47,12 @@ def balanced_weights(labels: torch.Tensor) -> torch.Tensor:
     return weights / weights.sum()
 
 
-def balanced_logistic_loss(responses: torch.Tensor, radius: float = 3.0, negatives=None) -> torch.Tensor:
+def balanced_logistic_loss(responses: torch.Tensor, radius: float = 3.0, negatives=None,
+                           sigma: float = 0.0) -> torch.Tensor:
     """Loss of responses ``(B, 1, R, R)`` whose target sits at the centre of every map, except the
-    samples flagged in ``negatives`` (negative pairs), whose every cell is background."""
-    labels = response_labels(responses.shape[-1], radius).to(responses.device, responses.dtype)
+    samples flagged in ``negatives`` (negative pairs), whose every cell is background; ``sigma``
+    > 0 makes the labels soft (:func:`response_labels`)."""
+    labels = response_labels(responses.shape[-1], radius, sigma).to(responses.device, responses.dtype)
     labels = labels.expand_as(responses)
     if negatives is not None and any(negatives):
         positive = torch.tensor([not n for n in negatives], device=responses.device, dtype=responses.dtype)

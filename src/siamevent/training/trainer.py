@@ -421,7 +421,8 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
                     distill = None
                     if isinstance(output, tuple):
                         output, distill = output
-                    logistic = balanced_logistic_loss(output, train_cfg.label_radius, batch.get("negatives"))
+                    logistic = balanced_logistic_loss(output, train_cfg.label_radius, batch.get("negatives"),
+                                                      train_cfg.label_sigma)
                     loss = logistic if distill is None else logistic + train_cfg.distill_weight * distill
                     # The log's "loss" is the logistic loss alone, comparable across runs with and
                     # without distillation (whose term is logged as "distill").
