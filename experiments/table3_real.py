@@ -113,6 +113,7 @@ VARIANTS = {
     # (session 8, from the stage-3 weights that ship since session 7) R = 1 on, with and without
     # the flips and search-event dropout of session 5's stage 3
     "stage3-r1": ([*COUNT2_MEAN, "train.label_radius=1"], str(SHIPPED_FAST)),
+    "stage3-g1": ([*COUNT2_MEAN, "train.label_sigma=1"], str(SHIPPED_FAST)),
     "stage3-r1-aug": ([*COUNT2_MEAN, "train.label_radius=1", "train.pairs.flip_prob=0.5",
                        "train.pairs.search_event_dropout=0.5"], str(SHIPPED_FAST)),
     # search events warped to the window's end along the sharpest global motion (contrast maximisation)
