@@ -240,9 +240,9 @@ def test_a_diverging_loss_stops_training_and_writes_no_final_weights(split_dir, 
     calls = {"n": 0}
     real_loss = trainer.balanced_logistic_loss
 
-    def loss_turning_nan(responses, radius, negatives=None):
+    def loss_turning_nan(responses, radius, negatives=None, sigma=0.0):
         calls["n"] += 1
-        loss = real_loss(responses, radius, negatives)
+        loss = real_loss(responses, radius, negatives, sigma)
         return loss * float("nan") if calls["n"] == 3 else loss
 
     monkeypatch.setattr(trainer, "balanced_logistic_loss", loss_turning_nan)
