@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from siamevent.data.sequence import Sequence, is_sequence_dir
-from siamevent.evaluation.metrics import iou, success_curve, valid_rows
+from siamevent.evaluation.metrics import evaluate_boxes
 from siamevent.tracking.config import parse_tracker_overrides
 from siamevent.tracking.siamevent_tracker import SiamEventTracker
 
@@ -58,9 +58,7 @@ def main() -> int:
                                                        **overrides)
             if mirrored:
                 tracker.locator.branches = MirrorAveraged(tracker.locator.branches)
-            boxes, gt = np.asarray(tracker.track_sequence(sequence).boxes), sequence.groundtruth
-            rows = valid_rows(gt)
-            success.append(float(success_curve(iou(boxes[rows], gt[rows])).mean()))
+            success.append(evaluate_boxes(tracker.track_sequence(sequence).boxes, sequence.groundtruth).success_score)
             local.append(one_step(tracker, sequence)[0])
             print(f"{'mirrored' if mirrored else 'plain':8s} {path.name:24s} success {success[-1]:.3f} "
                   f"one-step {local[-1]:.3f}", flush=True)

@@ -41,6 +41,15 @@ def scored_rows(sequence: Sequence) -> list[int]:
     return [k for k in range(1, len(gt)) if known[k - 1] and known[k]]
 
 
+def restarts(rows: list[int], horizon: int):
+    """``(k, restart)`` per scored row: restart (from the previous GT box) every ``horizon`` rows,
+    and after a gap in the scored rows."""
+    previous = None
+    for i, k in enumerate(rows):
+        yield k, i % horizon == 0 or previous != k - 1
+        previous = k
+
+
 def scores(predicted, truth) -> tuple[float, float]:
     """``(mean IoU, share of centre errors within half the target size)``."""
     predicted, truth = np.asarray(predicted, float), np.asarray(truth, float)
@@ -57,21 +66,18 @@ def one_step(tracker: SiamEventTracker | None, sequence: Sequence, horizon: int 
     gt, ts = sequence.groundtruth, sequence.timestamps_us
     rows = scored_rows(sequence)
     if tracker is None:  # the GT box of the last restart, kept
-        kept, previous, start = [], None, None
-        for i, k in enumerate(rows):
-            if i % horizon == 0 or previous != k - 1:
-                start = k - 1
+        kept, start = [], None
+        for k, restart in restarts(rows, horizon):
+            start = k - 1 if restart else start
             kept.append(start)
-            previous = k
         return scores(gt[kept], gt[rows])
     stream = sequence.events()
     tracker.init_sequence(sequence, stream, sequence.init_box, int(ts[0]))
-    predicted, previous = [], None
-    for i, k in enumerate(rows):
-        if i % horizon == 0 or previous != k - 1:
+    predicted = []
+    for k, restart in restarts(rows, horizon):
+        if restart:
             tracker.place(gt[k - 1], int(ts[k - 1]))
         predicted.append(tracker.update(tracker.window(stream, int(ts[k - 1]), int(ts[k])), int(ts[k])))
-        previous = k
     return scores(predicted, gt[rows])
 
 
@@ -82,12 +88,11 @@ def one_step_frames(tracker: SiamFCFrameTracker, sequence: Sequence, horizon: in
     gt, frames = sequence.groundtruth, sequence.frame_paths()
     rows = scored_rows(sequence)
     tracker.init_frame(cv2.imread(str(frames[0]), cv2.IMREAD_COLOR), sequence.init_box)
-    predicted, previous = [], None
-    for i, k in enumerate(rows):
-        if i % horizon == 0 or previous != k - 1:
+    predicted = []
+    for k, restart in restarts(rows, horizon):
+        if restart:
             tracker.place(gt[k - 1])
         predicted.append(tracker.update_frame(cv2.imread(str(frames[k]), cv2.IMREAD_COLOR)))
-        previous = k
     return scores(predicted, gt[rows])
 
 

@@ -55,16 +55,14 @@ CAPTURE_WRITER = """
 import os, socket, sys, time
 import numpy as np
 import dv_processing as dv
+from siamevent.live.sources import events_to_dv
 port, width, height, source, npy, out = sys.argv[1:]
 events = np.load(npy)
 writer = dv.io.NetworkWriter("127.0.0.1", int(port), dv.io.Stream.EventStream(0, "events", source, (int(width), int(height))))
 client = socket.create_connection(("127.0.0.1", int(port)))
 while writer.getClientCount() == 0:
     time.sleep(0.01)
-store = dv.EventStore()
-for t, x, y, p in zip(events["t"].tolist(), events["x"].tolist(), events["y"].tolist(), events["p"].tolist()):
-    store.push_back(t, x, y, bool(p))
-writer.writeEvents(store)
+writer.writeEvents(events_to_dv(events))
 client.settimeout(1.0)
 data = b""
 try:

@@ -31,7 +31,7 @@ class EventStreamServer:
 
     def __init__(self, host: str, port: int, width: int, height: int, *, source: str):
         self._header = io_header(width, height, source=source)
-        self._listener = socket.create_server((host, int(port)), reuse_port=False)
+        self._listener = socket.create_server((host, int(port)))
         self._listener.setblocking(False)
         self._clients: list[socket.socket] = []
         self.dropped = 0
@@ -40,22 +40,18 @@ class EventStreamServer:
     def client_count(self) -> int:
         return len(self._clients)
 
-    def accept(self, timeout_s: float = 0.0) -> int:
-        """Take every client waiting to connect (waiting up to ``timeout_s`` for one); the number taken."""
-        taken = 0
+    def accept(self, timeout_s: float = 0.0) -> None:
+        """Take every client waiting to connect, waiting up to ``timeout_s`` for one."""
         ready, _, _ = select.select([self._listener], [], [], timeout_s)
         while ready:
             try:
                 client, _ = self._listener.accept()
-            except (BlockingIOError, InterruptedError):
-                break
-            client.setblocking(True)
+            except (BlockingIOError, InterruptedError):  # no more waiting
+                return
             client.settimeout(SEND_TIMEOUT_S)
             client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             if self._send(client, self._header):
                 self._clients.append(client)
-                taken += 1
-        return taken
 
     def send_events(self, events) -> None:
         """One packet of ``events`` to every client (clients that connected since the last call included)."""
