@@ -234,6 +234,24 @@ def test_validation_logs_its_score_and_keeps_the_best_weights(split_dir, tmp_pat
     assert net.config == config.model
 
 
+def test_kept_validation_checkpoints_hold_the_weights_of_each_validated_step(split_dir, tmp_path):
+    from siamevent.training.trainer import train
+
+    config = tiny_config(split_dir, epochs=1, epoch_size=8, data_split="train", val_dir=str(split_dir),
+                         val_split="val", val_every_steps=2, keep_val_checkpoints=True)
+    summary = train(config, tmp_path / "run", progress=False)
+    kept = sorted(p.name for p in (tmp_path / "run" / "val").glob("*.pt"))
+    assert kept == ["step_0000002.pt", "step_0000004.pt"]
+    final, _ = load_model(tmp_path / "run" / "model.pt")
+    last_kept, _ = load_model(tmp_path / "run" / "val" / "step_0000004.pt")
+    for name, tensor in final.state_dict().items():
+        assert torch.equal(tensor, last_kept.state_dict()[name]), name
+    best, _ = load_model(tmp_path / "run" / "best.pt")
+    best_kept, _ = load_model(tmp_path / "run" / "val" / f"step_{summary['best_val_step']:07d}.pt")
+    for name, tensor in best.state_dict().items():
+        assert torch.equal(tensor, best_kept.state_dict()[name]), name
+
+
 def test_a_diverging_loss_stops_training_and_writes_no_final_weights(split_dir, tmp_path, monkeypatch):
     from siamevent.training import trainer
 

@@ -175,6 +175,8 @@ class TrainConfig(StrictConfig):
     #: TrackerConfig overrides of the validation tracker, "KEY=VALUE" as ``--tracker-set`` takes
     #: them (e.g. "max_search_density=0" for a network trained without the density cap)
     val_tracker_set: tuple[str, ...] = ()
+    #: also keep the weights of every validated step under ``val/`` in the run directory
+    keep_val_checkpoints: bool = False
     #: start the backbone and head from this checkpoint even if its input differs (e.g. the
     #: SiamFC frames network for an event network): every tensor of matching shape is copied,
     #: and conv1 of another input width gets the checkpoint's filters averaged over its input channels

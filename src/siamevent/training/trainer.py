@@ -6,6 +6,8 @@ Run directory layout::
     last.pt            resume checkpoint (model, optimizer, step, RNG), rewritten atomically
     model.pt           final weights + config, for ``load_model`` / the tracker
     best.pt            (with validation) the weights of the best validation success so far
+    val/step_NNNNNNN.pt  (with ``train.keep_val_checkpoints``) the weights of every validated
+                       step, for choosing a stopping point afterwards by another measure
     train_log.jsonl    one line per step: epoch, step, loss, lr, time (+ val_success,
                        val_sequences, val_seconds on the steps that validated)
 
@@ -50,9 +52,11 @@ LOG_FILE = "train_log.jsonl"
 RESUME_FILE = "last.pt"
 FINAL_FILE = "model.pt"
 BEST_FILE = "best.pt"
+VAL_CHECKPOINT_DIR = "val"
 #: train-config fields a resumed run may change without breaking exactness
 RESUMABLE_CHANGES = ("epochs", "checkpoint_every_steps", "num_workers", "num_threads", "device",
-                     "val_dir", "val_split", "val_every_steps", "val_tracker", "val_tracker_set")
+                     "val_dir", "val_split", "val_every_steps", "val_tracker", "val_tracker_set",
+                     "keep_val_checkpoints")
 
 
 class PairForward(nn.Module):
@@ -399,6 +403,8 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
             net.train()
             record.update(val_success=round(result.success, 4), val_sequences=result.per_sequence,
                           val_seconds=round(result.seconds, 1))
+            if train_cfg.keep_val_checkpoints:
+                save_checkpoint(out_dir / VAL_CHECKPOINT_DIR / f"step_{record['step']:07d}.pt", net, config)
             if result.success > best_val:
                 best_val, best_step = result.success, record["step"]
                 save_checkpoint(out_dir / BEST_FILE, net, config)
