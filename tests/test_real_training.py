@@ -242,14 +242,10 @@ def test_kept_validation_checkpoints_hold_the_weights_of_each_validated_step(spl
     summary = train(config, tmp_path / "run", progress=False)
     kept = sorted(p.name for p in (tmp_path / "run" / "val").glob("*.pt"))
     assert kept == ["step_0000002.pt", "step_0000004.pt"]
-    final, _ = load_model(tmp_path / "run" / "model.pt")
-    last_kept, _ = load_model(tmp_path / "run" / "val" / "step_0000004.pt")
-    for name, tensor in final.state_dict().items():
-        assert torch.equal(tensor, last_kept.state_dict()[name]), name
-    best, _ = load_model(tmp_path / "run" / "best.pt")
-    best_kept, _ = load_model(tmp_path / "run" / "val" / f"step_{summary['best_val_step']:07d}.pt")
-    for name, tensor in best.state_dict().items():
-        assert torch.equal(tensor, best_kept.state_dict()[name]), name
+    for saved, kept_path in (("model.pt", "step_0000004.pt"), ("best.pt", f"step_{summary['best_val_step']:07d}.pt")):
+        expected = load_model(tmp_path / "run" / saved)[0].state_dict()
+        for name, tensor in load_model(tmp_path / "run" / "val" / kept_path)[0].state_dict().items():
+            assert torch.equal(tensor, expected[name]), (saved, name)
 
 
 def test_a_diverging_loss_stops_training_and_writes_no_final_weights(split_dir, tmp_path, monkeypatch):
