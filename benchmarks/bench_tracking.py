@@ -3,7 +3,8 @@
 For each config (``fast``, ``paper``) and backend (``torch``, ``onnx``) it prints
 
 * ``pipeline``: events -> box per update (windowing, edge detector, embedding,
-  network, response post-processing), with and without the edge detector;
+  network, response post-processing), with and without the edge detector, and without the
+  search reach (``search_reach_us``) where the preset has one;
 * ``embedded``: the same updates from already-embedded search tensors
   (network + post-processing only);
 * ``bare forward``: the network alone (search backbone + correlation) on the
@@ -82,6 +83,9 @@ def main() -> None:
             bare = timed_calls(tracker.locator.responses, [(c[0],) for c in calls])
             print(edge_timing.row("pipeline, edge detector on",
                                   f"({with_edges.num_skipped} of {with_edges.num_updates} skipped)"))
+            if tracker_preset(config).search_reach_us:
+                no_reach = SiamEventTracker(net, model_config, tracker_preset(config, search_reach_us=0, **options))
+                print(timed_updates(no_reach, stream, box, timestamps).row("pipeline, without the search reach"))
             print(pipeline.row("pipeline, edge detector off"))
             print(embedded.row("embedded input only"))
             print(bare.row("bare forward"))

@@ -18,13 +18,20 @@ import numpy as np
 from siamevent.data.sequence import Sequence, is_sequence_dir, read_boxes
 from siamevent.evaluation.metrics import evaluate_boxes, mean_curves, sequence_curves
 from siamevent.pipelines import track_input
+from siamevent.tracking.config import parse_tracker_overrides
+from siamevent.tracking.siamevent_tracker import SiamEventTracker
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--dataset", type=Path, required=True, help="folder of simulated sequence directories")
     parser.add_argument("--out", type=Path, required=True, help="folder for the box files")
+    parser.add_argument("--weights", default=None, help="siamevent checkpoint (default: shipped weights)")
+    parser.add_argument("--tracker-set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a field of the fast tracker's config (repeatable)")
     args = parser.parse_args()
+    tracker = SiamEventTracker.from_pretrained("fast", weights=args.weights,
+                                               **parse_tracker_overrides(args.tracker_set))
     args.out.mkdir(parents=True, exist_ok=True)
     curves = []
     for path in sorted(p for p in args.dataset.iterdir() if is_sequence_dir(p)):
@@ -32,7 +39,8 @@ def main() -> int:
         stamps = args.out / f"{path.name}.timestamps.txt"
         np.savetxt(stamps, sequence.timestamps_us, fmt="%d")
         out = args.out / f"{path.name}.txt"
-        summary = track_input(path / "events.h5", out, init_box=tuple(sequence.init_box), timestamps_path=stamps)
+        summary = track_input(path / "events.h5", out, init_box=tuple(sequence.init_box), timestamps_path=stamps,
+                              tracker=tracker)
         boxes = read_boxes(out)
         curves.append(sequence_curves(boxes, sequence.groundtruth))
         print(f"{path.name:22s} success {evaluate_boxes(boxes, sequence.groundtruth).success_score:.3f}  "

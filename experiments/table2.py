@@ -13,6 +13,7 @@ from siamevent.data.rpg import build_rpg_dataset
 from siamevent.evaluation.experiment import run_experiment
 from siamevent.evaluation.report import per_sequence_table
 from siamevent.io_utils import atomic_write_text
+from siamevent.tracking.config import parse_tracker_overrides
 
 DEFAULT_RECORDING = Path(__file__).resolve().parents[2] / "shared" / "data" / "events" / "rpg_dynamic_translation_0.49s"
 
@@ -23,10 +24,15 @@ def main() -> int:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--trackers", default="siamevent,mitrokhin,csrt,kcf")
     parser.add_argument("--weights", default=None, help="siamevent checkpoint (default: shipped weights)")
+    parser.add_argument("--tracker-set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a field of the siamevent tracker's config (repeatable)")
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     dataset = build_rpg_dataset(args.recording, args.out / "dataset", overwrite=True)
-    options = {"siamevent": {"weights": args.weights}} if args.weights else {}
+    siamevent = parse_tracker_overrides(args.tracker_set)
+    if args.weights:
+        siamevent["weights"] = args.weights
+    options = {"siamevent": siamevent} if siamevent else {}
     result = run_experiment(dataset.path, args.trackers.split(","), args.out / "results", workers=args.workers,
                             tracker_options=options, progress=sys.stderr.isatty(),
                             on_failure=lambda name, msg: print(f"{name} failed: {msg}", file=sys.stderr))

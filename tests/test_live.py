@@ -232,6 +232,25 @@ def test_loop_in_lockstep_matches_the_file_run_and_keeps_memory_bounded(tmp_path
     assert summary["buffer_peak_events"] <= 2 * per_window < len(stream) / 10
 
 
+def test_loop_keeps_the_events_a_search_reach_needs(tmp_path):
+    stream, boxes, _ = moving_square(num_steps=20, speed_px=1.0)
+    step, reach = 20_000, 60_000
+    times = timestamps_every(stream.t_first, stream.t_last, step / 1000)
+
+    def reaching():
+        return make_tracker(max_search_density=2.0, search_reach_us=reach)
+
+    expected = [r[1] for r in reaching().track(stream, boxes[0], times)]
+    assert expected != [r[1] for r in make_tracker(max_search_density=2.0).track(stream, boxes[0], times)]
+    edges = [stream.t_first - 1, *times.tolist(), stream.t_last]
+    rows = RowCounter()
+    source = MemorySource(stream, edges, release=lambda j: len(rows.records) >= j - 1)
+    out = tmp_path / "live.txt"
+    summary = run_live(source, reaching(), boxes[0], step / 1000, out, json_lines=rows)
+    assert summary["rows"] == len(times) and summary["skipped"] == 0
+    assert out.read_text() == "".join(box_line(b) + "\n" for b in expected)
+
+
 def test_loop_behind_skips_to_the_newest_update_with_the_whole_window(tmp_path):
     stream, boxes, _ = moving_square(num_steps=10)
     step = 20_000

@@ -58,6 +58,28 @@ def test_gt_interval_pairs_see_exactly_the_trackers_update_window(split_dir):
         assert 0 < t4 - pair.template_window[1] <= 10 * ROW_US
 
 
+def test_search_reach_pairs_take_earlier_events_only_under_the_cap(split_dir):
+    pairs = {"edge_init": False, "search_window_gt_interval": True, "max_gap_us": 10 * ROW_US, "min_events": 5}
+    reach = 3 * ROW_US
+    for cap, reaches in ((50.0, True), (0.0005, False)):
+        base = PairSampler(tiny_config(split_dir, data_split="train", pairs={**pairs, "max_search_density": cap}))
+        sampler = PairSampler(tiny_config(split_dir, data_split="train",
+                                          pairs={**pairs, "max_search_density": cap, "search_reach_us": reach}))
+        for index in range(6):
+            plain, pair = base.pair(0, index), sampler.pair(0, index)
+            t4 = pair.search_window[1]
+            assert plain.search_window[1] == t4 and plain.sequence == pair.sequence
+            if reaches:
+                assert pair.search_window == (t4 - reach, t4)
+                assert t4 - reach < pair.search.t.min() <= t4 - ROW_US
+            else:
+                assert pair.search_window == plain.search_window
+                np.testing.assert_array_equal(pair.search.t, plain.search.t)
+    with pytest.raises(ConfigError, match="search_reach_us needs"):
+        tiny_config(split_dir, pairs={**pairs, "search_window_gt_interval": False, "max_search_density": 0.1,
+                                      "search_reach_us": reach})
+
+
 def test_cached_edge_initialisation_equals_simulating_the_exact_region(split_dir):
     from siamevent.crops import crop_region_events
 

@@ -66,6 +66,21 @@ def test_forward_reader_refuses_to_go_back(recording):
         source.slice_time_right_closed(stream.t_first - 1, middle)
 
 
+def test_forward_reader_keeps_the_history_a_search_reach_needs(recording):
+    stream, boxes, ts = recording["stream"], recording["boxes"], recording["ts"]
+    reach = {"max_search_density": 2.0, "search_reach_us": 50_000}
+    in_memory = make_tracker(**reach)
+    expected = in_memory.collect(in_memory.track(stream, boxes[0], ts)).boxes
+    keeping = ChunkedEventSource(recording["root"] / "events.txt", chunk_size=100, history_us=50_000)
+    tracker = make_tracker(**reach)
+    np.testing.assert_array_equal(tracker.collect(tracker.track(keeping, boxes[0], ts)).boxes, expected)
+    assert len(keeping._buffer) < len(stream) / 2  # it still forgets what no window can need
+    forgetting = ChunkedEventSource(recording["root"] / "events.txt", chunk_size=100)
+    tracker = make_tracker(**reach)
+    with pytest.raises(TrackingError, match="only goes forward"):
+        tracker.collect(tracker.track(forgetting, boxes[0], ts))
+
+
 def test_sources_match_read_events_on_real_files(shared_data):
     path = shared_data / "events" / "aedat2" / "jaer_dvs128_pen_short.aedat"
     whole = read_events(path)

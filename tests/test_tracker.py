@@ -273,6 +273,46 @@ def test_search_density_cap_keeps_the_latest_events(square):
         tracker_preset("paper", max_search_density=-1.0)
 
 
+def test_search_reach_takes_earlier_events_only_while_the_window_is_under_the_cap(square):
+    stream, boxes, ts = square
+    t_prev, t_now, reach = int(ts[2]), int(ts[3]), 50_000
+    plain = make_tracker(max_search_density=2.0).window(stream, t_prev, t_now)
+    sparse = make_tracker(max_search_density=2.0, search_reach_us=reach)
+    sparse.init(sparse.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+    reached = sparse.window(stream, t_prev, t_now)
+    assert t_now - reach < reached.t.min() < t_prev
+    np.testing.assert_array_equal(reached.events[len(reached) - len(plain):], plain.events)
+    dense = make_tracker(max_search_density=0.001, search_reach_us=reach)
+    dense.init(dense.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+    np.testing.assert_array_equal(dense.window(stream, t_prev, t_now).events, plain.events)
+
+    seen = []
+    original = sparse.search_tensors
+    sparse.search_tensors = lambda events, size, t0, t1: seen.append((events, t0)) or original(events, size, t0, t1)
+    sparse.place(tuple(boxes[2]), t_prev)
+    sparse.update(reached, t_now)
+    events, t0 = seen[-1]
+    assert len(events) == len(reached) and t0 == t_now - reach  # the search saw the earlier events
+    before = sparse.box
+    sparse.place(before, t_now)
+    older = stream.slice_time_right_closed(t_now - reach, t_now)  # nothing after t_now: a static window
+    assert sparse.update(older, t_now + 20_000) == before and sparse.num_skipped == 1  # the detector judged it
+
+
+def test_search_reach_acts_only_with_since_last_windows_and_a_cap(square):
+    stream, boxes, ts = square
+    assert tracker_preset("fast").reach_us == 300_000
+    # the fast preset without its cap (a documented --tracker-set) stays valid: the reach has nothing to fill
+    assert tracker_preset("fast", max_search_density=0).reach_us == 0
+    assert tracker_preset("fast", window_mode="duration").reach_us == 0
+    uncapped = make_tracker(search_reach_us=50_000)
+    uncapped.init(uncapped.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+    np.testing.assert_array_equal(uncapped.window(stream, int(ts[2]), int(ts[3])).events,
+                                  make_tracker().window(stream, int(ts[2]), int(ts[3])).events)
+    with pytest.raises(ConfigError, match="search_reach_us must be >= 0"):
+        tracker_preset("fast", search_reach_us=-1)
+
+
 def test_low_peak_logit_holds_the_box(square):
     stream, boxes, ts = square
     free, gated = make_tracker(), make_tracker(min_peak_logit=1e9)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from siamevent.errors import TrackingError
+from siamevent.tracking.config import tracker_preset
 from siamevent.tracking.siamevent_tracker import SiamEventTracker
 
 #: length of the demo scene: 100 GT rows at the generator's 50 Hz
@@ -66,7 +67,8 @@ def track_input(
             raise TrackingError(
                 f"{input_path}: a directory but not a sequence (it lacks groundtruth_rect.txt or meta.json)"
             )
-        stream = open_event_source(input_path)
+        reach_us = (tracker.config if tracker is not None else tracker_preset(config)).reach_us
+        stream = open_event_source(input_path, history_us=reach_us)
         if init_box is None:
             raise TrackingError(f"{input_path}: an event file has no ground truth; pass --init x,y,w,h")
     else:

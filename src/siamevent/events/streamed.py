@@ -10,8 +10,9 @@ the events each answer needs:
   through ``ms_to_idx`` and a binary search, the file held open;
 * :class:`ChunkedEventSource` (every other format): a forward-only window over
   :func:`~siamevent.events.io.iter_event_chunks`, keeping only the events from the
-  start of the latest request on. Trackers ask for windows in time order, so
-  nothing is read twice; a request before what was kept raises ``TrackingError``.
+  start of the latest request on (``history_us`` before it, for windows that reach back).
+  Trackers ask for windows in time order, so nothing is read twice; a request before what
+  was kept raises ``TrackingError``.
 
 Every window is an ordinary ``EventStream`` holding exactly the events, in the same
 order, that the same request on ``read_events(path)`` returns, so a tracker gives the
@@ -146,10 +147,13 @@ class ChunkedEventSource(_EventSource):
 
     length_known = False
 
-    def __init__(self, path, *, chunk_size: int = STREAM_CHUNK_EVENTS, width=None, height=None, **read_kw):
+    def __init__(self, path, *, chunk_size: int = STREAM_CHUNK_EVENTS, width=None, height=None,
+                 history_us: int = 0, **read_kw):
         from siamevent.events.io import iter_event_chunks
 
         self.path = Path(os.fspath(path))
+        #: how long before the start of the latest request events are kept (a tracker's search reach)
+        self.history_us = int(history_us)
         self._open = lambda: iter_event_chunks(self.path, chunk_size, width=width, height=height, **read_kw)
         self._chunks = self._open()
         self._buffer = np.zeros(0, EVENT_DTYPE)
@@ -209,8 +213,16 @@ class ChunkedEventSource(_EventSource):
             self._read_until(lambda buffer: False)
             stop = self._offset + len(self._buffer)
         self._read_until(lambda buffer: self._offset + len(buffer) >= stop)
-        self._drop_before(start)
-        return self._buffer[: max(stop - start, 0)].copy()
+        window = self._buffer[start - self._offset: max(stop - self._offset, start - self._offset)].copy()
+        self._drop_before(self._kept_from(start))
+        return window
+
+    def _kept_from(self, start: int) -> int:
+        """The first global index to keep after a request from ``start``: ``history_us`` before it."""
+        if not self.history_us or not len(self._buffer) or start <= self._offset:
+            return start
+        t_start = int(self._buffer["t"][min(start - self._offset, len(self._buffer) - 1)])
+        return min(start, self._offset + int(np.searchsorted(self._buffer["t"], t_start - self.history_us, "right")))
 
     def __len__(self) -> int:
         return self._describe()["num_events"]
@@ -239,8 +251,12 @@ class ChunkedEventSource(_EventSource):
         self._buffer = np.zeros(0, EVENT_DTYPE)
 
 
-def open_event_source(path, **read_kw) -> HDF5EventSource | ChunkedEventSource:
-    """The windowed reader for an event file or a sequence directory (see the module docstring)."""
+def open_event_source(path, *, history_us: int = 0, **read_kw) -> HDF5EventSource | ChunkedEventSource:
+    """The windowed reader for an event file or a sequence directory (see the module docstring).
+
+    ``history_us``: a forward-only reader keeps the events of that long before each request's
+    start, for a tracker whose windows reach back (``TrackerConfig.search_reach_us``).
+    """
     from siamevent.events.io import _prepare, resolve_event_file
 
     resolved = resolve_event_file(path)
@@ -248,4 +264,4 @@ def open_event_source(path, **read_kw) -> HDF5EventSource | ChunkedEventSource:
     if resolved.suffix.lower() in (".h5", ".hdf5") and not read_kw.get("sort"):
         return HDF5EventSource(resolved, width=read_kw.get("width"), height=read_kw.get("height"))
     read_kw = {k: v for k, v in read_kw.items() if v is not None and k != "sort"}
-    return ChunkedEventSource(resolved, **read_kw)
+    return ChunkedEventSource(resolved, history_us=history_us, **read_kw)

@@ -130,7 +130,7 @@ def trim_buffer(buffer: EventBuffer, tracker, t_done: int, step_us: int) -> None
     elif mode == "count":
         buffer.keep_last_through(int(config.window_event_count), t_done)
     else:
-        buffer.discard_through(t_done)
+        buffer.discard_through(min(t_done, t_done + step_us - int(getattr(config, "reach_us", 0))))
 
 
 

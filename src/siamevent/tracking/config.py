@@ -60,6 +60,12 @@ class TrackerConfig(StrictConfig):
     #: window holds more, only its latest events up to the cap are embedded (the edge
     #: detector still counts the whole window)
     max_search_density: float = 0.0
+    #: with ``since_last`` windows and a density cap: when the update's window holds fewer than
+    #: the cap's events in the search region (a small or slow target), the search also takes
+    #: earlier events, back to at most this long before the update time, up to the cap; the
+    #: edge detector still judges the update's own window. 0 = the window only; without a cap
+    #: or with another window mode it has no effect (:attr:`reach_us`)
+    search_reach_us: int = 0
     #: keep the previous box when the winning response peak (a logit: the network's
     #: target/background decision is at 0) is below this; None always moves (SiamFC)
     min_peak_logit: float | None = None
@@ -81,6 +87,11 @@ class TrackerConfig(StrictConfig):
     #: its slowest thread, and descheduled threads made the fast network's torch
     #: forward 118 ms on 2 threads against 25 ms on 1 (docs/performance.md, "Tracking")
     num_threads: int = 0
+
+    @property
+    def reach_us(self) -> int:
+        """The search reach in effect: ``search_reach_us`` with ``since_last`` windows and a cap, else 0."""
+        return self.search_reach_us if self.window_mode == "since_last" and self.max_search_density > 0 else 0
 
     def __post_init__(self):
         if self.num_scales < 1:
@@ -111,6 +122,8 @@ class TrackerConfig(StrictConfig):
             raise ConfigError(
                 f"TrackerConfig.max_search_density must be >= 0, got {self.max_search_density}"
             )
+        if self.search_reach_us < 0:
+            raise ConfigError(f"TrackerConfig.search_reach_us must be >= 0, got {self.search_reach_us}")
         if self.edge_ratio < 0:
             raise ConfigError(f"TrackerConfig.edge_ratio must be >= 0, got {self.edge_ratio}")
         for name in ("window_duration_us", "window_event_count", "template_window_us"):
@@ -131,8 +144,9 @@ _PRESETS = {
     # The density cap keeps real videos' dense windows near the densities the shipped
     # network was trained on (docs/tracking.md, "One update"). A cosine window a little
     # stronger than the paper's 0.176 was chosen on `val` with the shipped weights
-    # (docs/results.md, "Session 8").
-    "fast": {"num_scales": 1, "max_search_density": 0.15, "window_influence": 0.22},
+    # (docs/results.md, "Session 8"). A window too sparse to fill the cap reaches back up to
+    # 300 ms for the search (small or slow targets; chosen on `val`, docs/results.md, "Session 11").
+    "fast": {"num_scales": 1, "max_search_density": 0.15, "window_influence": 0.22, "search_reach_us": 300_000},
 }
 
 TRACKER_PRESETS = tuple(_PRESETS)

@@ -141,7 +141,12 @@ class SiamEventTracker(EventTracker):
     def window(self, stream: EventStream, t_prev: int, t_now: int) -> EventStream:
         cfg = self.config
         if cfg.window_mode == "since_last":
-            return stream.slice_time_right_closed(t_prev, t_now)
+            events = stream.slice_time_right_closed(t_prev, t_now)
+            reach_from = t_now - cfg.reach_us
+            if cfg.reach_us and reach_from < t_prev and self._center is not None and self._under_cap(events):
+                # Only now read the longer window: a dense window needs nothing before t_prev.
+                return stream.slice_time_right_closed(reach_from, t_now)
+            return events
         if cfg.window_mode == "duration":
             return stream.slice_time_right_closed(t_now - cfg.window_duration_us, t_now)
         end = stream.search_time(t_now, "right")
@@ -242,6 +247,7 @@ class SiamEventTracker(EventTracker):
                 "timestamps must increase strictly"
             )
         t0 = self._window_start(events, t_us)
+        reached, events = events, self._own_window(events, t0)
         self._t_last = t_us
         self.num_updates += 1
         if self.deferred_template == "none":
@@ -252,6 +258,8 @@ class SiamEventTracker(EventTracker):
             self.num_skipped += 1
             return self.box
         search_size = search_region_size(*self._size, self.exemplar_size, self.instance_size)
+        if reached is not events:
+            events, t0 = reached, min(t0, t_us - self.config.reach_us)
         events, t0 = self.cap_search_density(events, search_size, t0)
         tensors = self.search_tensors(events, search_size, t0, t_us)
         location = self.locator.locate(tensors, self._center, self._size, search_size, self._sensor)
@@ -264,6 +272,12 @@ class SiamEventTracker(EventTracker):
                                           self.exemplar_size, t0, t_us)
             self.locator.blend_template(template, self.config.template_update_rate)
         return self.box
+
+    def _own_window(self, events: EventStream, t0: int) -> EventStream:
+        """The events of ``(t0, t_now]`` of a window that reaches back further (``search_reach_us``)."""
+        if not self.config.reach_us or len(events) == 0 or events.t_first > t0:
+            return events
+        return EventStream(events.events[events.search_time(t0, "right"):], events.width, events.height)
 
     def _take_template(self, events: EventStream, t0: int, t_us: int) -> tuple[float, float, float, float]:
         """The deferred template: from this window's events around the init box, once they show it.
@@ -285,13 +299,21 @@ class SiamEventTracker(EventTracker):
         cap = self.config.max_search_density
         if cap <= 0:
             return events, t0
-        scale = max(self.locator.scales)
-        sw, sh = search_size[0] * scale, search_size[1] * scale
-        start = density_cut(events.x, events.y, *self._center, sw, sh, cap)
+        start = density_cut(events.x, events.y, *self._center, *self._largest_search(search_size), cap)
         if start == 0:
             return events, t0
         kept = EventStream(events.events[start:], events.width, events.height)
         return kept, max(int(kept.t_first) - 1, t0)
+
+    def _largest_search(self, search_size) -> tuple[float, float]:
+        scale = max(self.locator.scales)
+        return search_size[0] * scale, search_size[1] * scale
+
+    def _under_cap(self, events: EventStream) -> bool:
+        """Whether the largest search region around the current box holds no more events than the cap."""
+        search_size = search_region_size(*self._size, self.exemplar_size, self.instance_size)
+        return density_cut(events.x, events.y, *self._center, *self._largest_search(search_size),
+                           self.config.max_search_density) == 0
 
     def search_tensors(self, events: EventStream, search_size, t0: int, t1: int) -> np.ndarray:
         """``(S, C, I, I)`` search crops around the current centre, one per scale."""

@@ -77,6 +77,10 @@ class PairConfig(StrictConfig):
     #: cap on the search region's events per pixel, applied as the tracker's
     #: ``TrackerConfig.max_search_density`` is (only the latest events are kept); 0 = no cap
     max_search_density: float = 0.0
+    #: the tracker's ``TrackerConfig.search_reach_us``: with GT-interval windows and a density
+    #: cap, a search crop whose interval holds fewer events than the cap takes earlier events
+    #: too, back to t4 - search_reach_us, up to the cap; 0 = the interval only
+    search_reach_us: int = 0
     #: the largest gap t4 - t2 between template and search
     max_gap_us: int = 100_000
     #: how far the search window may start before the template window ends (t3 >= t2 - this)
@@ -122,6 +126,13 @@ class PairConfig(StrictConfig):
                 )
         if self.max_search_density < 0:
             raise ConfigError(f"PairConfig.max_search_density={self.max_search_density} must be >= 0")
+        if self.search_reach_us < 0:
+            raise ConfigError(f"PairConfig.search_reach_us={self.search_reach_us} must be >= 0")
+        if self.search_reach_us and not (self.search_window_gt_interval and self.max_search_density > 0):
+            raise ConfigError(
+                "PairConfig.search_reach_us needs search_window_gt_interval=true and a density cap "
+                "(max_search_density > 0), as the tracker's does"
+            )
         if not self.edge_init_min_shift_px >= 0:
             raise ConfigError(f"PairConfig.edge_init_min_shift_px={self.edge_init_min_shift_px} must be >= 0")
         if not 0.0 <= self.search_event_dropout < 1.0:

@@ -305,6 +305,7 @@ class PairSampler:
             else:
                 template = crop_region_events(track.events, *z_region, exemplar, t0=z_window[0], t1=t2)
             search = crop_region_events(track.events, *x_region, instance, t0=search_from, t1=t4)
+            search, x_window = self._reach_back(track, search, x_region, x_window)
             search, x_window = self._cap_density(search, x_window)
             if self.pairs.motion_compensation:
                 search = compensate_motion(search, x_window[1])
@@ -344,6 +345,20 @@ class PairSampler:
             while len(self._edge_cache) > EDGE_CACHE_SIZE:
                 self._edge_cache.popitem(last=False)
         return cached
+
+    def _reach_back(self, track: Track, search: RegionEvents, x_region, window: tuple[int, int]):
+        """The tracker's ``search_reach_us``: a search crop under the density cap in its own
+        window takes the events of ``(t4 - search_reach_us, t4]`` instead."""
+        reach_from = window[1] - self.pairs.search_reach_us
+        if not self.pairs.search_reach_us or reach_from >= window[0] or self._over_cap(search):
+            return search, window
+        longer = crop_region_events(track.events, *x_region, self.model.instance_size,
+                                    t0=reach_from + 1, t1=window[1])
+        return longer, (reach_from, window[1])
+
+    def _over_cap(self, search: RegionEvents) -> bool:
+        return len(search) > 0 and density_cut(search.x + search.origin_x, search.y + search.origin_y,
+                                               *search.region, self.pairs.max_search_density) > 0
 
     def _cap_density(self, search: RegionEvents, window: tuple[int, int]):
         """The tracker's density cap (``TrackerConfig.max_search_density``) on a search crop."""
