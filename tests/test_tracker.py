@@ -286,6 +286,14 @@ def test_search_reach_takes_earlier_events_only_while_the_window_is_under_the_ca
     dense.init(dense.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
     np.testing.assert_array_equal(dense.window(stream, t_prev, t_now).events, plain.events)
 
+    # consecutive windows take the earlier events from the previous window: the same events as a read
+    follow = make_tracker(max_search_density=2.0, search_reach_us=reach)
+    follow.init(follow.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+    for t0, t1 in zip(ts[:-1], ts[1:]):
+        window = follow.window(stream, int(t0), int(t1))
+        np.testing.assert_array_equal(window.events, stream.slice_time_right_closed(int(t1) - reach, int(t1)).events)
+        follow.update(window, int(t1))
+
     seen = []
     original = sparse.search_tensors
     sparse.search_tensors = lambda events, size, t0, t1: seen.append((events, t0)) or original(events, size, t0, t1)

@@ -94,6 +94,7 @@ class SiamEventTracker(EventTracker):
         self._size = None
         self._sensor = None
         self._t_last = None
+        self._last_window = None  # (stream, t_from, t_to, events) of the last since_last window, for the reach
         #: None (template built at init), "none" (waiting for a window that shows the target)
         #: or "first_window" (built from that window)
         self.deferred_template: str | None = None
@@ -143,15 +144,29 @@ class SiamEventTracker(EventTracker):
         if cfg.window_mode == "since_last":
             events = stream.slice_time_right_closed(t_prev, t_now)
             reach_from = t_now - cfg.reach_us
-            if cfg.reach_us and reach_from < t_prev and self._center is not None and self._under_cap(events):
-                # Only now read the longer window: a dense window needs nothing before t_prev.
-                return stream.slice_time_right_closed(reach_from, t_now)
+            if not cfg.reach_us:
+                return events
+            start = t_prev
+            if reach_from < t_prev and self._center is not None and self._under_cap(events):
+                # Only now take the longer window: a dense window needs nothing before t_prev.
+                events, start = self._reach_back(stream, reach_from, t_prev, t_now, events), reach_from
+            self._last_window = (stream, start, t_now, events)
             return events
         if cfg.window_mode == "duration":
             return stream.slice_time_right_closed(t_now - cfg.window_duration_us, t_now)
         end = stream.search_time(t_now, "right")
         start = max(end - cfg.window_event_count, 0)
         return EventStream(stream.events[start:end], stream.width, stream.height)
+
+    def _reach_back(self, stream, reach_from: int, t_prev: int, t_now: int, interval: EventStream) -> EventStream:
+        """The events of ``(reach_from, t_now]``: from the previous window of the same stream where it
+        ends at ``t_prev`` and starts early enough (a sparse scene reads each event once), else read."""
+        last = self._last_window
+        if last is None or last[0] is not stream or last[2] != t_prev or last[1] > reach_from:
+            return stream.slice_time_right_closed(reach_from, t_now)
+        older = last[3]
+        older = older.events[older.search_time(reach_from, "right"):]
+        return EventStream(np.concatenate([older, interval.events]), interval.width, interval.height)
 
     def init_events(self, stream: EventStream, t_us: int) -> EventStream:
         return stream.slice_time_right_closed(t_us - self.config.template_window_us, t_us)
@@ -217,6 +232,7 @@ class SiamEventTracker(EventTracker):
             )
         cx, cy, w, h = self._move_to((x, y, w, h), t_us)
         self.deferred_template = None
+        self._last_window = None
         self.num_updates = 0
         self.num_skipped = 0
         self.num_held = 0
