@@ -17,14 +17,14 @@ from pathlib import Path
 import numpy as np
 
 from siamevent.data.sequence import Sequence, is_sequence_dir
-from siamevent.geometry import latest_in_region, search_region_size
+from siamevent.geometry import density_limit, latest_in_region, search_region_size
 
 
 def fill(stream, box, t0: int, t1: int, cap: float) -> float:
     """The events of ``(t0, t1]`` in the search region of ``box``, as a share of the cap's count (at most 1)."""
     x, y, w, h = (float(v) for v in box)
     sw, sh = search_region_size(w, h)
-    limit = max(int(cap * sw * sh), 1)
+    limit = density_limit(sw, sh, cap)
     window = stream.slice_time_right_closed(t0, t1)
     found, _, _ = latest_in_region(window.x, window.y, x + w / 2.0, y + h / 2.0, sw, sh, limit)
     return found / limit

@@ -143,11 +143,16 @@ def latest_in_region(x: np.ndarray, y: np.ndarray, cx: float, cy: float, rw: flo
     return _latest_inside(x, y, ix0, iy0, ix1, iy1, int(wanted))
 
 
+def density_limit(rw: float, rh: float, max_density: float) -> int:
+    """How many events a ``rw x rh`` region may hold under a cap of ``max_density`` per pixel (at least 1)."""
+    return max(int(max_density * rw * rh), 1)
+
+
 def density_cut(x: np.ndarray, y: np.ndarray, cx: float, cy: float, rw: float, rh: float,
                 max_density: float) -> int:
     """First index of the time-ordered events to keep so that the kept tail holds at most
-    ``max_density x rw x rh`` (at least 1) of the events inside the region; 0 keeps them all."""
-    limit = max(int(max_density * rw * rh), 1)
+    :func:`density_limit` of the events inside the region; 0 keeps them all."""
+    limit = density_limit(rw, rh, max_density)
     found, _, start = latest_in_region(x, y, cx, cy, rw, rh, limit + 1)
     return start if found > limit else 0
 

@@ -143,10 +143,9 @@ class SiamEventTracker(EventTracker):
         cfg = self.config
         if cfg.window_mode == "since_last":
             events = stream.slice_time_right_closed(t_prev, t_now)
-            reach_from = t_now - cfg.reach_us
             if not cfg.reach_us:
                 return events
-            start = t_prev
+            reach_from, start = t_now - cfg.reach_us, t_prev
             if reach_from < t_prev and self._center is not None and self._under_cap(events):
                 # Only now take the longer window: a dense window needs nothing before t_prev.
                 events, start = self._reach_back(stream, reach_from, t_prev, t_now, events), reach_from
