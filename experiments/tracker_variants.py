@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from siamevent.evaluation.experiment import score_siamevent_variant
+from siamevent.evaluation.protocol import OTB_TRE_SEGMENTS, Protocol
 
 
 def main() -> int:
@@ -24,6 +25,8 @@ def main() -> int:
     parser.add_argument("--dataset", required=True, help="directory of sequence directories")
     parser.add_argument("--out", type=Path, required=True, help="one result directory per variant goes here")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--protocol", choices=("ope", "tre"), default="ope", help="as siamevent evaluate's")
+    parser.add_argument("--segments", type=int, default=OTB_TRE_SEGMENTS, help="TRE: parts per sequence")
     args = parser.parse_args()
     try:
         variants = json.loads(args.variants)
@@ -33,7 +36,8 @@ def main() -> int:
         parser.error('variants: expected {"label": {option: value, ...}, ...}')
     failed = 0
     for label, options in variants.items():
-        scored = score_siamevent_variant(args.dataset, args.out / label, options, label, workers=args.workers)
+        scored = score_siamevent_variant(args.dataset, args.out / label, options, label, workers=args.workers,
+                                         protocol=Protocol(args.protocol, args.segments))
         if scored is None:
             failed += 1
             continue

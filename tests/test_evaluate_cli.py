@@ -89,3 +89,55 @@ def test_sequences_without_init_box_are_skipped_with_a_warning(tmp_path):
     results = json.loads((out / "results.json").read_text())
     assert results["skipped_sequences"] == ["no_gt"] and results["sequences"] == ["alpha"]
     assert "kcf" in results["trackers"]
+
+
+def test_tre_runs_from_each_segment_start_and_pools_their_rows(tmp_path, capsys):
+    from siamevent.data.sequence import read_boxes
+
+    dataset = make_dataset(tmp_path / "data")
+    out, ope = tmp_path / "tre", tmp_path / "ope"
+    args = ["evaluate", "--dataset", str(dataset), "--trackers", "kcf,csrt-frames", "--workers", "1"]
+    assert main([*args, "--out", str(ope)]) == 0
+    assert main([*args, "--out", str(out), "--protocol", "tre", "--segments", "5"]) == 0
+    assert "TRE, 5 segments" in capsys.readouterr().out
+    results = json.loads((out / "results.json").read_text())
+    # rows 0, 2, 4, 6, 8 begin the segments; row 4 has no GT box, so its segment starts at row 5
+    assert results["protocol"] == {"name": "tre", "segments": 5, "starts": {"alpha": [0, 2, 5, 6, 8],
+                                                                             "beta": [0, 2, 5, 6, 8]}}
+    gt = np.loadtxt(dataset / "alpha" / "groundtruth_rect.txt", delimiter=",")
+    for tracker in ("kcf", "csrt-frames"):
+        for start in (2, 5, 6, 8):
+            boxes = read_boxes(out / tracker / f"alpha_start{start}.txt")
+            assert len(boxes) == 10 - start and np.allclose(boxes[0], gt[start])
+            assert len((out / tracker / f"alpha_start{start}_time.txt").read_text().splitlines()) == 10 - start
+    one_pass = json.loads((ope / "results.json").read_text())
+    assert "protocol" not in one_pass["settings"] and one_pass["protocol"] == {"name": "ope"}
+    for tracker in ("kcf", "csrt-frames"):
+        # the run from row 0 is OPE's, and is reported beside the TRE scores
+        assert results["trackers"][tracker]["ope"]["overall"]["success_score"] == pytest.approx(
+            one_pass["trackers"][tracker]["overall"]["success_score"])
+        # pooled rows: per sequence 8 + 6 + 4 + 3 + 1 (each run less its init row, less the NaN row 4)
+        assert results["trackers"][tracker]["overall"]["num_frames"] == 2 * 22
+    assert "Protocol: TRE, 5 segments" in (out / "results.md").read_text()
+
+    assert main([*args, "--out", str(out), "--protocol", "tre", "--segments", "5"]) == 0
+    assert "20 result(s) of the interrupted run reused" in capsys.readouterr().err
+    assert main([*args, "--out", str(out)]) == 1
+    assert "differs in protocol" in capsys.readouterr().err
+    assert main([*args, "--out", str(tmp_path / "s"), "--protocol", "tre", "--streaming"]) == 1
+    assert "OPE" in capsys.readouterr().err
+    assert main([*args, "--out", str(tmp_path / "s"), "--protocol", "tre", "--segments", "0"]) == 1
+    assert "--segments must be at least 1" in capsys.readouterr().err
+
+
+def test_a_frame_tracker_starts_at_a_later_row_only_from_a_suffix_of_the_gt_times(tmp_path):
+    from siamevent.data.sequence import Sequence
+    from siamevent.errors import TrackingError
+    from siamevent.evaluation.registry import make_tracker
+
+    sequence = Sequence(make_dataset(tmp_path / "data", names=("alpha",)) / "alpha")
+    tracker = make_tracker("csrt-frames")
+    result = tracker.track_sequence(sequence, init_box=sequence.groundtruth[6], timestamps_us=sequence.timestamps_us[6:])
+    assert np.array_equal(result.timestamps_us, sequence.timestamps_us[6:]) and len(result.boxes) == 4
+    with pytest.raises(TrackingError, match="from one row to its last"):
+        tracker.track_sequence(sequence, timestamps_us=sequence.timestamps_us[2:6])

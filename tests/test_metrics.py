@@ -83,3 +83,26 @@ def test_mean_curves_weights_sequences_equally():
     assert perfect.num_frames == 4 and lost.num_frames == 1
     assert mean_curves([perfect, lost]).success_rate == pytest.approx(0.5)
     assert np.allclose(mean_curves([perfect]).success, np.where(SUCCESS_THRESHOLDS < 1, 1.0, 0.0))
+
+
+def test_tre_segment_starts_skip_rows_without_a_box():
+    from siamevent.evaluation.protocol import Protocol, segment_starts
+
+    gt = np.tile([10.0, 10.0, 5.0, 5.0], (100, 1))
+    assert segment_starts(gt, 4) == [0, 25, 50, 75]
+    assert Protocol().starts(gt) == [0] and len(Protocol("tre").starts(gt)) == 20
+    gt[25:30] = np.nan  # the second segment starts at its first row with a box
+    gt[50:75] = np.nan  # the third has none: no run starts there
+    assert segment_starts(gt, 4) == [0, 30, 75]
+    assert segment_starts(gt[:3], 8) == [0, 1]  # more segments than rows; none starts on the last row
+
+
+def test_pooled_curves_drop_each_runs_init_row_and_pool_the_rest():
+    from siamevent.evaluation.metrics import pooled_curves
+
+    gt = np.array([[0, 0, 10, 10]] * 6, float)
+    good, bad = gt.copy(), gt + [20, 0, 0, 0]
+    pooled = pooled_curves([(good, gt), (bad[3:], gt[3:])])
+    assert pooled.num_frames == 5 + 2
+    assert pooled.success_score == pytest.approx(sequence_curves(np.vstack([good[1:], bad[4:]]),
+                                                                 np.vstack([gt[1:], gt[4:]]), skip_first=False).success_score)

@@ -299,13 +299,20 @@ def test_train_cli_split_and_validation_flags(split_dir, tmp_path, capsys):
     out = tmp_path / "run"
     code = main(["train", "--config", str(tmp_path / "tiny.json"), "--out", str(out), "--data", str(split_dir),
                  "--split", "train", "--val", str(split_dir), "--val-split", "val", "--val-every", "1",
-                 "--val-tracker-set", "max_search_density=0", "--no-progress"])
+                 "--val-tracker-set", "max_search_density=0", "--val-protocol", "tre", "--val-segments", "2",
+                 "--no-progress"])
     assert code == 0
     printed = capsys.readouterr().out
     assert "best validation success" in printed and (out / "best.pt").is_file()
     saved = json.loads((out / "config.json").read_text())["train"]
     assert (saved["data_split"], saved["val_split"], saved["val_every_steps"]) == ("train", "val", 1)
     assert saved["val_tracker_set"] == ["max_search_density=0"]
+    assert (saved["val_protocol"], saved["val_segments"]) == ("tre", 2)
+    validated = [json.loads(line) for line in (out / "train_log.jsonl").read_text().splitlines()]
+    assert all(0.0 <= r["val_ope_success"] <= 1.0 for r in validated if "val_success" in r)
+    assert main(["train", "--config", str(tmp_path / "tiny.json"), "--out", str(tmp_path / "z"), "--val",
+                 str(split_dir), "--val-segments", "0"]) == 1
+    assert "val_segments=0 must be at least 1" in capsys.readouterr().err
     assert main(["train", "--config", str(tmp_path / "tiny.json"), "--out", str(tmp_path / "y"), "--val",
                  str(split_dir), "--val-tracker-set", "max_search_densty=0"]) == 1
     assert "max_search_densty" in capsys.readouterr().err
@@ -430,6 +437,27 @@ def test_validator_applies_its_tracker_overrides(split_dir):
     uncapped = Validator(str(split_dir), "val", "fast", ("max_search_density=0", "num_scales=3"))._tracker(net)
     assert capped.config.max_search_density == 0.15 and capped.config.num_scales == 1
     assert uncapped.config.max_search_density == 0.0 and uncapped.config.num_scales == 3
+
+
+def test_tre_validation_scores_what_evaluate_scores_with_the_same_weights(split_dir, tmp_path):
+    from siamevent.evaluation.experiment import run_experiment
+    from siamevent.evaluation.protocol import Protocol
+    from siamevent.training.validation import Validator
+
+    config = tiny_config(split_dir)
+    torch.manual_seed(3)
+    net = SiamEventNet(config.model).eval()
+    weights = save_checkpoint(tmp_path / "model.pt", net, config)
+    tre = Protocol("tre", 3)
+    validated = Validator(str(split_dir), "val", "fast", protocol=tre)(net)
+    evaluated = run_experiment(split_dir, ["siamevent"], tmp_path / "eval", workers=1, sequences=["seq2"],
+                               tracker_options={"siamevent": {"weights": str(weights)}}, progress=False,
+                               protocol=tre)
+    scores = evaluated.trackers["siamevent"]
+    assert validated.success == pytest.approx(scores.overall.success_score)
+    assert validated.one_pass_success == pytest.approx(scores.one_pass["seq2"].success_score)
+    assert len(json.loads((tmp_path / "eval" / "results.json").read_text())["protocol"]["starts"]["seq2"]) == 3
+    assert Validator(str(split_dir), "val", "fast")(net).one_pass_success is None
 
 
 def test_procedural_fraction_mixes_generated_scenes_into_dataset_pairs(split_dir):

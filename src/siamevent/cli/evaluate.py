@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from siamevent.evaluation.protocol import OTB_TRE_SEGMENTS
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -35,6 +37,11 @@ def register(subparsers) -> None:
                              "--tracker-set num_scales=3 (repeatable; docs/tracking.md)")
     parser.add_argument("--siamfc-weights", default=None, metavar="PATH",
                         help="checkpoint for the siamfc* trackers (default: the shipped weights/siamfc/model.pt)")
+    parser.add_argument("--protocol", choices=("ope", "tre"), default="ope",
+                        help="OTB's one-pass evaluation (default), or its temporal robustness evaluation: "
+                             "a run from the start of each of --segments parts of every sequence")
+    parser.add_argument("--segments", type=int, default=OTB_TRE_SEGMENTS, metavar="N",
+                        help=f"TRE: parts per sequence (default {OTB_TRE_SEGMENTS}, OTB's)")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace the results of another evaluation in OUT (default: resume them when "
                              "OUT/evaluate_settings.json matches this run's settings, refuse otherwise)")
@@ -46,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
 
     from siamevent.errors import SiamEventError
     from siamevent.evaluation.experiment import run_experiment
+    from siamevent.evaluation.protocol import Protocol
     from siamevent.evaluation.registry import parse_tracker_names
     from siamevent.evaluation.report import overall_table
     from siamevent.evaluation.streaming import StreamingOptions
@@ -68,12 +76,14 @@ def run(args: argparse.Namespace) -> int:
     result = run_experiment(
         args.dataset, names, args.out, workers=args.workers, sequences=sequences,
         streaming=StreamingOptions(speed_factor=args.speed_factor) if args.streaming else None,
-        tracker_options=options, skip_first=not args.include_first,
+        tracker_options=options, skip_first=not args.include_first, protocol=Protocol(args.protocol, args.segments),
         progress=sys.stderr.isatty(), on_failure=report_failure, overwrite=args.overwrite,
         on_resume=lambda count: print(f"resuming {args.out}: {count} result(s) of the interrupted run reused",
                                       file=sys.stderr),
     )
     if result.trackers:
+        if args.protocol == "tre":
+            print(f"TRE, {args.segments} segments per sequence:")
         print(overall_table({n: s.overall.scores() for n, s in result.trackers.items()}, result.total_fps))
         streamed = {n: s.overall_streaming.scores() for n, s in result.trackers.items() if s.streaming}
         if streamed:

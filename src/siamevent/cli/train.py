@@ -26,6 +26,10 @@ def register(subparsers) -> None:
     parser.add_argument("--val-tracker-set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a field of the validation tracker's config, as track's --tracker-set "
                              "(repeatable)")
+    parser.add_argument("--val-protocol", choices=("ope", "tre"),
+                        help="one run per validation sequence (ope, the default), or OTB's temporal robustness "
+                             "evaluation: a run from the start of each of --val-segments parts (tre)")
+    parser.add_argument("--val-segments", type=int, metavar="N", help="TRE: parts per sequence (default 20)")
     parser.add_argument("--init-backbone", metavar="CHECKPOINT",
                         help="start from this checkpoint's backbone and head even if its input differs "
                              "(e.g. the SiamFC frames weights for an event network)")
@@ -87,6 +91,10 @@ def build_config(args: argparse.Namespace):
 
         parse_tracker_overrides(args.val_tracker_set)  # a typo fails now, not at the first validation
         changes["val_tracker_set"] = tuple(args.val_tracker_set)
+    if args.val_protocol:
+        changes["val_protocol"] = args.val_protocol
+    if args.val_segments is not None:
+        changes["val_segments"] = args.val_segments
     if changes:
         config = config.replace(train=config.train.replace(**changes))
     return config

@@ -4,6 +4,7 @@ Outputs under ``out_dir``::
 
     <tracker>/<sequence>.txt          x,y,w,h per GT row (got10k result file)
     <tracker>/<sequence>_time.txt     seconds of compute per GT row
+    <tracker>/<sequence>_start<R>.txt, _start<R>_time.txt   TRE (``protocol``): the run started at GT row R
     streaming/<tracker>/<sequence>.txt   with ``streaming=True``: the boxes available at each GT time
     results.json, results.md, success_plot.png, precision_plot.png
 
@@ -26,7 +27,8 @@ import numpy as np
 
 from siamevent.data.sequence import Dataset, Sequence, write_boxes
 from siamevent.errors import SiamEventError
-from siamevent.evaluation.metrics import Curves, mean_curves, sequence_curves
+from siamevent.evaluation.metrics import Curves, mean_curves, pooled_curves, sequence_curves
+from siamevent.evaluation.protocol import Protocol
 from siamevent.evaluation.registry import make_tracker
 from siamevent.evaluation.streaming import StreamingOptions, stream_track
 from siamevent.io_utils import atomic_write_text
@@ -39,12 +41,21 @@ class Task:
     options: dict
     sequence_dir: str
     streaming: StreamingOptions | None
+    #: the GT row the run starts from (TRE's segments; 0 for OPE)
+    start_row: int = 0
+
+    @property
+    def result_stem(self) -> str:
+        """The result files' name: the sequence's for a run from row 0 (OPE's, as got10k names it)."""
+        sequence = Path(self.sequence_dir).name
+        return sequence if self.start_row == 0 else f"{sequence}_start{self.start_row}"
 
 
 @dataclass
 class TaskOutcome:
     tracker: str
     sequence: str
+    start_row: int = 0
     boxes: np.ndarray | None = None
     compute_s: np.ndarray | None = None
     streaming_boxes: np.ndarray | None = None
@@ -59,6 +70,8 @@ class TrackerScores:
     sequences: dict[str, Curves] = field(default_factory=dict)
     fps: dict[str, float] = field(default_factory=dict)
     streaming: dict[str, Curves] = field(default_factory=dict)
+    #: TRE only: the curves of the runs from row 0 (what OPE scores)
+    one_pass: dict[str, Curves] = field(default_factory=dict)
 
     @property
     def overall(self) -> Curves:
@@ -76,6 +89,7 @@ class ExperimentResult:
     failures: dict[str, str]
     skip_first: bool
     total_fps: dict[str, float]
+    protocol: Protocol = Protocol()
 
     def to_dict(self) -> dict:
         out = {"skip_first": self.skip_first, "trackers": {}, "failures": self.failures}
@@ -87,6 +101,11 @@ class ExperimentResult:
                     for seq, curves in scores.sequences.items()
                 },
             }
+            if scores.one_pass:
+                entry["ope"] = {
+                    "overall": mean_curves(list(scores.one_pass.values())).scores().to_dict(),
+                    "sequences": {seq: c.scores().to_dict() for seq, c in scores.one_pass.items()},
+                }
             if scores.streaming:
                 entry["streaming"] = {
                     "overall": scores.overall_streaming.scores().to_dict(),
@@ -99,7 +118,7 @@ class ExperimentResult:
 def run_task(task: Task) -> TaskOutcome:
     """Build the tracker fresh, track one sequence (offline, then streaming), never raise."""
     sequence_name = Path(task.sequence_dir).name
-    outcome = TaskOutcome(task.tracker, sequence_name)
+    outcome = TaskOutcome(task.tracker, sequence_name, task.start_row)
     try:
         # Trackers read their windows from events.h5 (bounded memory on any sequence length).
         sequence = Sequence(task.sequence_dir, stream_events=True)
@@ -108,7 +127,11 @@ def run_task(task: Task) -> TaskOutcome:
 
         if "torch" in sys.modules:
             sys.modules["torch"].set_num_threads(1)
-        result = tracker.track_sequence(sequence)
+        if task.start_row:
+            result = tracker.track_sequence(sequence, init_box=sequence.groundtruth[task.start_row],
+                                            timestamps_us=sequence.timestamps_us[task.start_row:])
+        else:
+            result = tracker.track_sequence(sequence)
         outcome.boxes, outcome.compute_s = result.boxes, result.compute_s
         if task.streaming is not None:
             streamed = stream_track(make_tracker(task.tracker, **task.options), sequence, task.streaming)
@@ -181,11 +204,12 @@ def _fingerprint(value):
     return value
 
 
-def experiment_settings(dataset_dir, tracker_names, sequences, tracker_options, skip_first, streaming) -> dict:
+def experiment_settings(dataset_dir, tracker_names, sequences, tracker_options, skip_first, streaming,
+                        protocol: Protocol = Protocol()) -> dict:
     """What decides the results; two runs with equal settings may share an --out."""
     from siamevent import __version__
 
-    return {
+    return {**protocol.settings(),
         "siamevent_version": __version__,
         "dataset": str(Path(dataset_dir).resolve()),
         "trackers": list(tracker_names),
@@ -250,9 +274,9 @@ def _resumed_outcome(out_dir: Path, task: Task, num_rows: int) -> TaskOutcome | 
     """The outcome a killed run with the same settings already wrote, if it is whole."""
     from siamevent.data.sequence import read_boxes
 
-    sequence = Path(task.sequence_dir).name
-    boxes_path = out_dir / task.tracker / f"{sequence}.txt"
-    time_path = out_dir / task.tracker / f"{sequence}_time.txt"
+    sequence, stem = Path(task.sequence_dir).name, task.result_stem
+    boxes_path = out_dir / task.tracker / f"{stem}.txt"
+    time_path = out_dir / task.tracker / f"{stem}_time.txt"
     streaming_path = out_dir / "streaming" / task.tracker / f"{sequence}.txt"
     if not (boxes_path.is_file() and time_path.is_file()):
         return None
@@ -266,13 +290,14 @@ def _resumed_outcome(out_dir: Path, task: Task, num_rows: int) -> TaskOutcome | 
         return None
     if len(boxes) != num_rows or len(compute) != num_rows or (streamed is not None and len(streamed) != num_rows):
         return None
-    return TaskOutcome(task.tracker, sequence, boxes=boxes, compute_s=compute, streaming_boxes=streamed)
+    return TaskOutcome(task.tracker, sequence, task.start_row, boxes=boxes, compute_s=compute,
+                       streaming_boxes=streamed)
 
 
-def _write_outcome(out_dir: Path, outcome: TaskOutcome) -> None:
+def _write_outcome(out_dir: Path, outcome: TaskOutcome, stem: str) -> None:
     folder = out_dir / outcome.tracker
-    write_boxes(folder / f"{outcome.sequence}.txt", outcome.boxes)
-    atomic_write_text(folder / f"{outcome.sequence}_time.txt",
+    write_boxes(folder / f"{stem}.txt", outcome.boxes)
+    atomic_write_text(folder / f"{stem}_time.txt",
                       "".join(f"{t:.6f}\n" for t in outcome.compute_s))
     if outcome.streaming_boxes is not None:
         write_boxes(out_dir / "streaming" / outcome.tracker / f"{outcome.sequence}.txt", outcome.streaming_boxes)
@@ -292,6 +317,7 @@ def run_experiment(
     on_failure=None,
     overwrite: bool = False,
     on_resume=None,
+    protocol: Protocol = Protocol(),
 ) -> ExperimentResult:
     """Track, write result files, score, and write ``results.json`` / ``results.md`` / plots.
 
@@ -301,17 +327,23 @@ def run_experiment(
     another run's results, they are resumed when that run's settings
     (:data:`SETTINGS_FILE`) equal these, replaced with ``overwrite``, and otherwise
     refused. ``on_resume(count)`` is told how many results were reused.
+
+    ``protocol`` is OTB's OPE (one run per sequence, the default) or TRE (a run from each
+    segment's start; :mod:`siamevent.evaluation.protocol`); TRE runs no streaming evaluation.
     """
     from siamevent.io_utils import check_output_folder, exclusive_lock, remove_stale_temporaries
 
     out_dir = Path(out_dir)
+    if protocol.name != "ope" and streaming is not None:
+        raise SiamEventError("the streaming evaluation runs once per sequence (OPE); drop --streaming "
+                             "or use --protocol ope")
     dataset = Dataset(dataset_dir)
     chosen, skipped = select_sequences(dataset, sequences)
     tracker_options = tracker_options or {}
     check_output_folder(out_dir, "--out")
     with exclusive_lock(out_dir / LOCK_FILE, f"--out {out_dir}"):
         settings = experiment_settings(dataset_dir, tracker_names, [s.name for s in chosen], tracker_options,
-                                       skip_first, streaming)
+                                       skip_first, streaming, protocol)
         resume = prepare_out_dir(out_dir, settings, tracker_names, overwrite)
         # a killed run's half-written files (the lock says no writer is alive)
         for folder in [out_dir, *(out_dir / name for name in tracker_names)]:
@@ -319,21 +351,25 @@ def run_experiment(
                 remove_stale_temporaries(folder)
         return _run_locked(dataset_dir, tracker_names, out_dir, chosen, skipped, settings, resume, workers=workers,
                            streaming=streaming, tracker_options=tracker_options, skip_first=skip_first,
-                           progress=progress, on_failure=on_failure, on_resume=on_resume)
+                           progress=progress, on_failure=on_failure, on_resume=on_resume, protocol=protocol)
 
 
 def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, settings, resume, *, workers,
-                streaming, tracker_options, skip_first, progress, on_failure, on_resume) -> ExperimentResult:
+                streaming, tracker_options, skip_first, progress, on_failure, on_resume,
+                protocol: Protocol) -> ExperimentResult:
     from siamevent.evaluation.plots import save_precision_plot, save_success_plot
     from siamevent.evaluation.report import write_markdown_report
 
-    tasks = [Task(name, dict(tracker_options.get(name, {})), str(seq.path), streaming)
-             for name in tracker_names for seq in chosen]
+    starts = {seq.name: protocol.starts(seq.groundtruth) for seq in chosen}
+    tasks = [Task(name, dict(tracker_options.get(name, {})), str(seq.path), streaming, start)
+             for name in tracker_names for seq in chosen for start in starts[seq.name]]
+    stems = {(t.tracker, Path(t.sequence_dir).name, t.start_row): t.result_stem for t in tasks}
     by_name = {seq.name: seq for seq in chosen}
     resumed = []
     if resume:
         for task in list(tasks):
-            outcome = _resumed_outcome(out_dir, task, len(by_name[Path(task.sequence_dir).name].groundtruth))
+            num_rows = len(by_name[Path(task.sequence_dir).name].groundtruth) - task.start_row
+            outcome = _resumed_outcome(out_dir, task, num_rows)
             if outcome is not None:
                 resumed.append(outcome)
                 tasks.remove(task)
@@ -343,6 +379,7 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
     failures: dict[str, str] = {}
     scores: dict[str, TrackerScores] = {}
     compute_totals: dict[str, list[float]] = {}
+    segment_runs: dict[tuple[str, str], dict[int, np.ndarray]] = {}
     for outcome in itertools.chain(resumed, _run_all(tasks, workers, progress)):
         if outcome.error is not None:
             if outcome.tracker not in failures:
@@ -354,35 +391,51 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
                 atomic_write_text(out_dir / outcome.tracker / f"{outcome.sequence}_error.txt", outcome.error)
             continue
         if id(outcome) not in resumed_ids:
-            _write_outcome(out_dir, outcome)
+            _write_outcome(out_dir, outcome, stems[(outcome.tracker, outcome.sequence, outcome.start_row)])
         gt = by_name[outcome.sequence].groundtruth
         entry = scores.setdefault(outcome.tracker, TrackerScores())
-        entry.sequences[outcome.sequence] = sequence_curves(outcome.boxes, gt, skip_first=skip_first)
         updates = outcome.compute_s[1:]
-        entry.fps[outcome.sequence] = float(len(updates) / updates.sum()) if updates.sum() > 0 else float("inf")
+        sequence_compute = entry.fps.setdefault(outcome.sequence, [0, 0.0])
+        sequence_compute[0] += len(updates)
+        sequence_compute[1] += float(updates.sum())
         compute_totals.setdefault(outcome.tracker, [0, 0.0])
         compute_totals[outcome.tracker][0] += len(updates)
         compute_totals[outcome.tracker][1] += float(updates.sum())
         if outcome.streaming_boxes is not None:
             entry.streaming[outcome.sequence] = sequence_curves(outcome.streaming_boxes, gt, skip_first=skip_first)
+        if protocol.name == "ope":
+            entry.sequences[outcome.sequence] = sequence_curves(outcome.boxes, gt, skip_first=skip_first)
+            continue
+        runs = segment_runs.setdefault((outcome.tracker, outcome.sequence), {})
+        runs[outcome.start_row] = outcome.boxes
+        if outcome.start_row == 0:
+            entry.one_pass[outcome.sequence] = sequence_curves(outcome.boxes, gt, skip_first=skip_first)
+        if len(runs) == len(starts[outcome.sequence]):
+            entry.sequences[outcome.sequence] = pooled_curves(
+                [(boxes, gt[row:]) for row, boxes in sorted(runs.items())], skip_first=skip_first)
     # Keep the order the user asked for, and sequences in dataset order.
     ordered = {}
     for name in tracker_names:
         if name in scores:
             entry = scores[name]
+            entry.fps = {seq: (n / s if s > 0 else float("inf")) for seq, (n, s) in entry.fps.items()}
             entry.sequences = {s.name: entry.sequences[s.name] for s in chosen if s.name in entry.sequences}
+            entry.one_pass = {s.name: entry.one_pass[s.name] for s in chosen if s.name in entry.one_pass}
             entry.streaming = {s.name: entry.streaming[s.name] for s in chosen if s.name in entry.streaming}
             # A tracker that failed on some sequences is scored on none: partial means would mislead.
             if len(entry.sequences) == len(chosen):
                 ordered[name] = entry
     total_fps = {name: (n / s if s > 0 else float("inf")) for name, (n, s) in compute_totals.items()}
-    result = ExperimentResult(out_dir, ordered, failures, skip_first, total_fps)
+    result = ExperimentResult(out_dir, ordered, failures, skip_first, total_fps, protocol)
     payload = result.to_dict()
     payload["dataset"] = str(Path(dataset_dir).resolve())
     payload["sequences"] = [s.name for s in chosen]
     payload["skipped_sequences"] = skipped
     payload["settings"] = settings
     payload["resumed_results"] = len(resumed)
+    payload["protocol"] = {"name": protocol.name}
+    if protocol.name != "ope":
+        payload["protocol"].update(segments=protocol.segments, starts=starts)
     if streaming is not None:
         payload["streaming_options"] = {"speed_factor": streaming.speed_factor, "min_step_us": streaming.min_step_us}
     atomic_write_text(out_dir / "results.json", json.dumps(payload, indent=2, allow_nan=True) + "\n")
@@ -393,7 +446,8 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
     return result
 
 
-def score_siamevent_variant(dataset_dir, out_dir, options: dict, label: str, *, workers: int = 2):
+def score_siamevent_variant(dataset_dir, out_dir, options: dict, label: str, *, workers: int = 2,
+                            protocol: Protocol = Protocol()):
     """Run the ``siamevent`` tracker with ``options`` (weights, ablation switches) on a dataset.
 
     Returns ``(Scores, fps)`` of the overall result, or None when the tracker failed
@@ -403,7 +457,7 @@ def score_siamevent_variant(dataset_dir, out_dir, options: dict, label: str, *, 
     import sys
 
     result = run_experiment(dataset_dir, ["siamevent"], out_dir, workers=workers,
-                            tracker_options={"siamevent": options}, progress=sys.stderr.isatty(),
+                            tracker_options={"siamevent": options}, progress=sys.stderr.isatty(), protocol=protocol,
                             overwrite=True,  # each variant's folder is re-scored whole, as before
                             on_failure=lambda tracker, msg: print(f"{label} failed: {msg}", file=sys.stderr))
     if "siamevent" not in result.trackers:

@@ -191,6 +191,21 @@ def sequence_curves(pred, gt, *, skip_first: bool = True) -> Curves:
     )
 
 
+def pooled_curves(runs, *, skip_first: bool = True) -> Curves:
+    """Curves of several runs on one sequence (TRE's segments), their rows pooled.
+
+    ``runs`` is a list of ``(pred, gt)``, each run's first row being its init box, which
+    ``skip_first`` leaves out of every run.
+    """
+    kept_pred, kept_gt = [], []
+    for pred, gt in runs:
+        pred, gt = _check_pair(pred, gt)
+        mask = valid_rows(gt, skip_first)
+        kept_pred.append(pred[mask])
+        kept_gt.append(gt[mask])
+    return sequence_curves(np.concatenate(kept_pred), np.concatenate(kept_gt), skip_first=False)
+
+
 def mean_curves(curves: list[Curves]) -> Curves:
     """got10k averages per-sequence curves, so every sequence weighs the same whatever its length.
 

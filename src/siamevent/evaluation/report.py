@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from siamevent.evaluation.metrics import Scores
+from siamevent.evaluation.metrics import Scores, mean_curves
 from siamevent.io_utils import atomic_write_text
 
 PAPER_METRICS = (("Success score", "success_score"), ("Precision score", "precision_score"),
@@ -41,12 +41,20 @@ def per_sequence_table(per_tracker: dict[str, tuple[dict[str, Scores], Scores]],
 
 
 def experiment_markdown(result, sequence_names: list[str]) -> str:
+    tre = result.protocol.name == "tre"
+    first = "every run's first frame (its init box)" if tre else "First frame (init box)"
     parts = ["# Evaluation results", "",
-             f"First frame (init box) {'excluded' if result.skip_first else 'included'}; "
+             (f"Protocol: TRE, {result.protocol.segments} segments per sequence, each run from a "
+              "segment's start to the sequence's end, their rows pooled per sequence. " if tre else
+              "Protocol: OPE (one run per sequence). ")
+             + f"{first[0].upper() + first[1:]} {'excluded' if result.skip_first else 'included'}; "
              "precision score = AUC of precision over centre error / GT diagonal in [0, 1] "
              "(see docs/evaluation.md).", ""]
     overall = {name: s.overall.scores() for name, s in result.trackers.items()}
-    parts += ["## Overall (Table I layout)", "", overall_table(overall, result.total_fps), ""]
+    parts += [f"## Overall (Table I layout{', TRE' if tre else ''})", "", overall_table(overall, result.total_fps), ""]
+    if tre:
+        one_pass = {name: mean_curves(list(s.one_pass.values())).scores() for name, s in result.trackers.items()}
+        parts += ["## OPE (the runs from each sequence's first row)", "", overall_table(one_pass), ""]
     per = {name: ({q: c.scores() for q, c in s.sequences.items()}, overall[name])
            for name, s in result.trackers.items()}
     parts += ["## Per sequence (Table II layout)", "", per_sequence_table(per, sequence_names), ""]

@@ -142,10 +142,9 @@ class FrameTracker(Tracker):
     def update_frame(self, image: np.ndarray) -> tuple[float, float, float, float]: ...
 
     def track_sequence(self, sequence, init_box=None, timestamps_us=None) -> TrackResult:
-        if timestamps_us is not None:
-            raise TrackingError(f"{self.name} reads one frame per GT row; custom timestamps are not supported")
-        images = sequence.frame_images(self.input_kind)
-        box = sequence.init_box if init_box is None else init_box
+        first_row = self._first_row(sequence, timestamps_us)
+        images = itertools.islice(sequence.frame_images(self.input_kind), first_row, None)
+        box = (sequence.init_box if first_row == 0 else sequence.groundtruth[first_row]) if init_box is None else init_box
         boxes, compute = [], []
         for k, image in enumerate(images):
             start = time.perf_counter()
@@ -158,6 +157,20 @@ class FrameTracker(Tracker):
             boxes.append(out)
         return TrackResult(
             boxes=np.array(boxes, dtype=np.float64),
-            timestamps_us=sequence.timestamps_us[: len(boxes)].copy(),
+            timestamps_us=sequence.timestamps_us[first_row: first_row + len(boxes)].copy(),
             compute_s=np.array(compute, dtype=np.float64),
         )
+
+    def _first_row(self, sequence, timestamps_us) -> int:
+        """The GT row to start from: timestamps must be the GT times from some row to the last
+        (a temporal-robustness segment), since a frame tracker reads one frame per GT row."""
+        if timestamps_us is None:
+            return 0
+        ts, gt_ts = check_timestamps(timestamps_us), sequence.timestamps_us
+        first_row = len(gt_ts) - len(ts)
+        if first_row < 0 or not np.array_equal(gt_ts[first_row:], ts):
+            raise TrackingError(
+                f"{self.name} reads one frame per GT row; timestamps must be the sequence's GT times "
+                "from one row to its last"
+            )
+        return first_row

@@ -186,6 +186,11 @@ class TrainConfig(StrictConfig):
     #: TrackerConfig overrides of the validation tracker, "KEY=VALUE" as ``--tracker-set`` takes
     #: them (e.g. "max_search_density=0" for a network trained without the density cap)
     val_tracker_set: tuple[str, ...] = ()
+    #: "tre": validate with OTB's temporal robustness evaluation, a run from the start of each of
+    #: ``val_segments`` parts of every sequence (``siamevent evaluate --protocol tre``), which
+    #: varies less between near-equal networks than one run per sequence ("ope") does
+    val_protocol: Literal["ope", "tre"] = "ope"
+    val_segments: int = 20
     #: also keep the weights of every validated step under ``val/`` in the run directory
     keep_val_checkpoints: bool = False
     #: start the backbone and head from this checkpoint even if its input differs (e.g. the
@@ -219,7 +224,7 @@ class TrainConfig(StrictConfig):
     device: Literal["auto", "cpu", "cuda"] = "auto"
 
     def __post_init__(self) -> None:
-        for name in ("epochs", "epoch_size", "batch_size", "checkpoint_every_steps", "val_every_steps"):
+        for name in ("epochs", "epoch_size", "batch_size", "checkpoint_every_steps", "val_every_steps", "val_segments"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"TrainConfig.{name}={getattr(self, name)} must be at least 1")
         if not 0 < self.lr_final <= self.lr_initial:

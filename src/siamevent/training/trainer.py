@@ -9,7 +9,8 @@ Run directory layout::
     val/step_NNNNNNN.pt  (with ``train.keep_val_checkpoints``) the weights of every validated
                        step, for choosing a stopping point afterwards by another measure
     train_log.jsonl    one line per step: epoch, step, loss, lr, time (+ val_success,
-                       val_sequences, val_seconds on the steps that validated)
+                       val_sequences, val_seconds on the steps that validated; with
+                       train.val_protocol=tre, val_success is TRE's and val_ope_success OPE's)
 
 Resume is exact: pairs depend only on ``(seed, epoch, index)``, the learning
 rate only on the epoch, and the checkpoint holds the model, the momentum
@@ -384,8 +385,10 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
         if train_cfg.val_dir and context.is_main:
             from siamevent.training.validation import Validator
 
+            from siamevent.evaluation.protocol import Protocol
+
             validator = Validator(train_cfg.val_dir, train_cfg.val_split, train_cfg.val_tracker,
-                                  train_cfg.val_tracker_set)
+                                  train_cfg.val_tracker_set, Protocol(train_cfg.val_protocol, train_cfg.val_segments))
 
         def checkpoint(epoch: int, next_step: int) -> None:
             if context.is_main:
@@ -403,6 +406,8 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
             net.train()
             record.update(val_success=round(result.success, 4), val_sequences=result.per_sequence,
                           val_seconds=round(result.seconds, 1))
+            if result.one_pass_success is not None:
+                record["val_ope_success"] = round(result.one_pass_success, 4)
             if train_cfg.keep_val_checkpoints:
                 save_checkpoint(out_dir / VAL_CHECKPOINT_DIR / f"step_{record['step']:07d}.pt", net, config)
             if result.success > best_val:

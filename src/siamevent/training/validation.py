@@ -13,25 +13,31 @@ from dataclasses import dataclass
 
 from torch import nn
 
+from siamevent.evaluation.protocol import Protocol
+
 
 @dataclass(frozen=True)
 class ValidationResult:
     success: float
     per_sequence: dict[str, float]
     seconds: float
+    #: TRE only: the success score of the runs from each sequence's first row (OPE's)
+    one_pass_success: float | None = None
 
 
 class Validator:
-    """Tracks ``Dataset(val_dir, split)`` with a copy of the network under training."""
+    """Tracks ``Dataset(val_dir, split)`` with a copy of the network under training, once per
+    sequence (OPE) or from each segment's start (TRE, ``protocol``) as ``siamevent evaluate`` does."""
 
     def __init__(self, val_dir: str, split: str | None, tracker_preset: str | None,
-                 tracker_set: tuple[str, ...] = ()):
+                 tracker_set: tuple[str, ...] = (), protocol: Protocol = Protocol()):
         from siamevent.data.sequence import Dataset
         from siamevent.tracking.config import parse_tracker_overrides
 
         self.dataset = Dataset(val_dir, split=split)
         self.tracker_preset = tracker_preset
         self.overrides = parse_tracker_overrides(list(tracker_set))
+        self.protocol = protocol
 
     def _tracker(self, snapshot: nn.Module):
         """A fresh tracker on ``snapshot``, a frozen copy of the network (see ``__call__``)."""
@@ -47,18 +53,25 @@ class Validator:
                                   **self.overrides)
 
     def __call__(self, net: nn.Module) -> ValidationResult:
-        from siamevent.evaluation.metrics import mean_curves, sequence_curves
+        from siamevent.evaluation.metrics import mean_curves, pooled_curves, sequence_curves
 
         start = time.perf_counter()
         # One copy per validation: the network under training keeps its mode and device.
         snapshot = copy.deepcopy(getattr(net, "module", net)).cpu().eval()
-        curves = {}
+        curves, one_pass = {}, {}
         for sequence in self.dataset:
-            result = self._tracker(snapshot).track_sequence(sequence)
-            curves[sequence.name] = sequence_curves(result.boxes, sequence.groundtruth)
-        overall = mean_curves(list(curves.values()))
+            gt, runs = sequence.groundtruth, []
+            for row in self.protocol.starts(gt):
+                tracker = self._tracker(snapshot)
+                result = (tracker.track_sequence(sequence) if row == 0 else
+                          tracker.track_sequence(sequence, init_box=gt[row], timestamps_us=sequence.timestamps_us[row:]))
+                runs.append((result.boxes, gt[row:]))
+            one_pass[sequence.name] = sequence_curves(*runs[0])
+            curves[sequence.name] = pooled_curves(runs) if len(runs) > 1 else one_pass[sequence.name]
         return ValidationResult(
-            success=overall.success_score,
+            success=mean_curves(list(curves.values())).success_score,
             per_sequence={name: round(c.success_score, 4) for name, c in curves.items()},
             seconds=time.perf_counter() - start,
+            one_pass_success=(mean_curves(list(one_pass.values())).success_score
+                              if self.protocol.name == "tre" else None),
         )
