@@ -130,6 +130,26 @@ def test_tre_runs_from_each_segment_start_and_pools_their_rows(tmp_path, capsys)
     assert "--segments must be at least 1" in capsys.readouterr().err
 
 
+def test_sre_runs_from_twelve_perturbed_init_boxes(tmp_path, capsys):
+    from siamevent.data.sequence import read_boxes
+    from siamevent.evaluation.protocol import SRE_SHIFTS, shifted_box
+
+    dataset = make_dataset(tmp_path / "data", names=("alpha",))
+    out = tmp_path / "sre"
+    assert main(["evaluate", "--dataset", str(dataset), "--trackers", "csrt-frames", "--workers", "1",
+                 "--out", str(out), "--protocol", "sre"]) == 0
+    assert "SRE, twelve" in capsys.readouterr().out
+    results = json.loads((out / "results.json").read_text())
+    assert results["protocol"] == {"name": "sre", "shifts": [name for name, _, _ in SRE_SHIFTS]}
+    gt = np.loadtxt(dataset / "alpha" / "groundtruth_rect.txt", delimiter=",")
+    for name, _, _ in SRE_SHIFTS:
+        boxes = read_boxes(out / "csrt-frames" / f"alpha_sre_{name}.txt")
+        assert len(boxes) == 10 and np.allclose(boxes[0], shifted_box(gt[0], name, (WIDTH, HEIGHT)), atol=1e-2)
+    assert results["trackers"]["csrt-frames"]["overall"]["num_frames"] == 12 * 8
+    assert "ope" not in results["trackers"]["csrt-frames"]
+    assert not (out / "csrt-frames" / "alpha.txt").exists()
+
+
 def test_a_frame_tracker_starts_at_a_later_row_only_from_a_suffix_of_the_gt_times(tmp_path):
     from siamevent.data.sequence import Sequence
     from siamevent.errors import TrackingError

@@ -86,11 +86,11 @@ def test_mean_curves_weights_sequences_equally():
 
 
 def test_tre_segment_starts_skip_rows_without_a_box():
-    from siamevent.evaluation.protocol import Protocol, segment_starts
+    from siamevent.evaluation.protocol import Protocol, Run, segment_starts
 
     gt = np.tile([10.0, 10.0, 5.0, 5.0], (100, 1))
     assert segment_starts(gt, 4) == [0, 25, 50, 75]
-    assert Protocol().starts(gt) == [0] and len(Protocol("tre").starts(gt)) == 20
+    assert Protocol().runs(gt) == [Run()] and [r.start_row for r in Protocol("tre", 4).runs(gt)] == [0, 25, 50, 75]
     gt[25:30] = np.nan  # the second segment starts at its first row with a box
     gt[50:75] = np.nan  # the third has none: no run starts there
     assert segment_starts(gt, 4) == [0, 30, 75]
@@ -106,3 +106,17 @@ def test_pooled_curves_drop_each_runs_init_row_and_pool_the_rest():
     assert pooled.num_frames == 5 + 2
     assert pooled.success_score == pytest.approx(sequence_curves(np.vstack([good[1:], bad[4:]]),
                                                                  np.vstack([gt[1:], gt[4:]]), skip_first=False).success_score)
+
+
+def test_sre_init_boxes_shift_by_a_tenth_scale_about_the_centre_and_stay_in_the_image():
+    from siamevent.evaluation.protocol import SRE_SHIFTS, Protocol, shifted_box
+
+    box = np.array([20.0, 30.0, 10.0, 20.0])
+    assert np.allclose(shifted_box(box, "left", (100, 100)), [19, 30, 10, 20])
+    assert np.allclose(shifted_box(box, "bottom_right", (100, 100)), [21, 32, 10, 20])
+    assert np.allclose(shifted_box(box, "scale_1.2", (100, 100)), [19, 28, 12, 24])
+    assert np.allclose(shifted_box(box, "scale_0.8", (100, 100)), [21, 32, 8, 16])
+    assert np.allclose(shifted_box([0, 0, 10, 10], "top_left", (100, 100)), [0, 0, 9, 9])  # clipped
+    runs = Protocol("sre").runs(np.tile(box, (5, 1)))
+    assert [r.shift for r in runs] == [name for name, _, _ in SRE_SHIFTS] and len(runs) == 12
+    assert {r.start_row for r in runs} == {0} and runs[0].stem("seq") == "seq_sre_left"

@@ -37,9 +37,10 @@ def register(subparsers) -> None:
                              "--tracker-set num_scales=3 (repeatable; docs/tracking.md)")
     parser.add_argument("--siamfc-weights", default=None, metavar="PATH",
                         help="checkpoint for the siamfc* trackers (default: the shipped weights/siamfc/model.pt)")
-    parser.add_argument("--protocol", choices=("ope", "tre"), default="ope",
-                        help="OTB's one-pass evaluation (default), or its temporal robustness evaluation: "
-                             "a run from the start of each of --segments parts of every sequence")
+    parser.add_argument("--protocol", choices=("ope", "tre", "sre"), default="ope",
+                        help="OTB's one-pass evaluation (default); its temporal robustness evaluation, a run "
+                             "from the start of each of --segments parts of every sequence (tre); or its "
+                             "spatial robustness evaluation, twelve runs from shifted and scaled init boxes (sre)")
     parser.add_argument("--segments", type=int, default=OTB_TRE_SEGMENTS, metavar="N",
                         help=f"TRE: parts per sequence (default {OTB_TRE_SEGMENTS}, OTB's)")
     parser.add_argument("--overwrite", action="store_true",
@@ -84,6 +85,8 @@ def run(args: argparse.Namespace) -> int:
     if result.trackers:
         if args.protocol == "tre":
             print(f"TRE, {args.segments} segments per sequence:")
+        elif args.protocol == "sre":
+            print("SRE, twelve perturbed init boxes per sequence:")
         print(overall_table({n: s.overall.scores() for n, s in result.trackers.items()}, result.total_fps))
         streamed = {n: s.overall_streaming.scores() for n, s in result.trackers.items() if s.streaming}
         if streamed:

@@ -26,9 +26,10 @@ def register(subparsers) -> None:
     parser.add_argument("--val-tracker-set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a field of the validation tracker's config, as track's --tracker-set "
                              "(repeatable)")
-    parser.add_argument("--val-protocol", choices=("ope", "tre"),
-                        help="one run per validation sequence (ope, the default), or OTB's temporal robustness "
-                             "evaluation: a run from the start of each of --val-segments parts (tre)")
+    parser.add_argument("--val-protocol", choices=("ope", "tre", "sre"),
+                        help="one run per validation sequence (ope, the default), or the runs of OTB's temporal "
+                             "(tre: from the start of each of --val-segments parts) or spatial (sre) robustness "
+                             "evaluation, as evaluate's --protocol")
     parser.add_argument("--val-segments", type=int, metavar="N", help="TRE: parts per sequence (default 20)")
     parser.add_argument("--init-backbone", metavar="CHECKPOINT",
                         help="start from this checkpoint's backbone and head even if its input differs "

@@ -5,6 +5,7 @@ Outputs under ``out_dir``::
     <tracker>/<sequence>.txt          x,y,w,h per GT row (got10k result file)
     <tracker>/<sequence>_time.txt     seconds of compute per GT row
     <tracker>/<sequence>_start<R>.txt, _start<R>_time.txt   TRE (``protocol``): the run started at GT row R
+    <tracker>/<sequence>_sre_<shift>.txt, _sre_<shift>_time.txt   SRE: the run from a perturbed init box
     streaming/<tracker>/<sequence>.txt   with ``streaming=True``: the boxes available at each GT time
     results.json, results.md, success_plot.png, precision_plot.png
 
@@ -28,7 +29,7 @@ import numpy as np
 from siamevent.data.sequence import Dataset, Sequence, write_boxes
 from siamevent.errors import SiamEventError
 from siamevent.evaluation.metrics import Curves, mean_curves, pooled_curves, sequence_curves
-from siamevent.evaluation.protocol import Protocol
+from siamevent.evaluation.protocol import Protocol, Run
 from siamevent.evaluation.registry import make_tracker
 from siamevent.evaluation.streaming import StreamingOptions, stream_track
 from siamevent.io_utils import atomic_write_text
@@ -41,21 +42,19 @@ class Task:
     options: dict
     sequence_dir: str
     streaming: StreamingOptions | None
-    #: the GT row the run starts from (TRE's segments; 0 for OPE)
-    start_row: int = 0
+    #: where the run starts (TRE's segments, SRE's init boxes; OPE's by default)
+    run: Run = Run()
 
     @property
     def result_stem(self) -> str:
-        """The result files' name: the sequence's for a run from row 0 (OPE's, as got10k names it)."""
-        sequence = Path(self.sequence_dir).name
-        return sequence if self.start_row == 0 else f"{sequence}_start{self.start_row}"
+        return self.run.stem(Path(self.sequence_dir).name)
 
 
 @dataclass
 class TaskOutcome:
     tracker: str
     sequence: str
-    start_row: int = 0
+    run: Run = Run()
     boxes: np.ndarray | None = None
     compute_s: np.ndarray | None = None
     streaming_boxes: np.ndarray | None = None
@@ -118,7 +117,7 @@ class ExperimentResult:
 def run_task(task: Task) -> TaskOutcome:
     """Build the tracker fresh, track one sequence (offline, then streaming), never raise."""
     sequence_name = Path(task.sequence_dir).name
-    outcome = TaskOutcome(task.tracker, sequence_name, task.start_row)
+    outcome = TaskOutcome(task.tracker, sequence_name, task.run)
     try:
         # Trackers read their windows from events.h5 (bounded memory on any sequence length).
         sequence = Sequence(task.sequence_dir, stream_events=True)
@@ -127,11 +126,13 @@ def run_task(task: Task) -> TaskOutcome:
 
         if "torch" in sys.modules:
             sys.modules["torch"].set_num_threads(1)
-        if task.start_row:
-            result = tracker.track_sequence(sequence, init_box=sequence.groundtruth[task.start_row],
-                                            timestamps_us=sequence.timestamps_us[task.start_row:])
-        else:
+        if task.run == Run():
             result = tracker.track_sequence(sequence)
+        else:
+            row = task.run.start_row
+            result = tracker.track_sequence(
+                sequence, init_box=task.run.init_box(sequence.groundtruth, (sequence.width, sequence.height)),
+                timestamps_us=sequence.timestamps_us[row:] if row else None)
         outcome.boxes, outcome.compute_s = result.boxes, result.compute_s
         if task.streaming is not None:
             streamed = stream_track(make_tracker(task.tracker, **task.options), sequence, task.streaming)
@@ -290,8 +291,7 @@ def _resumed_outcome(out_dir: Path, task: Task, num_rows: int) -> TaskOutcome | 
         return None
     if len(boxes) != num_rows or len(compute) != num_rows or (streamed is not None and len(streamed) != num_rows):
         return None
-    return TaskOutcome(task.tracker, sequence, task.start_row, boxes=boxes, compute_s=compute,
-                       streaming_boxes=streamed)
+    return TaskOutcome(task.tracker, sequence, task.run, boxes=boxes, compute_s=compute, streaming_boxes=streamed)
 
 
 def _write_outcome(out_dir: Path, outcome: TaskOutcome, stem: str) -> None:
@@ -328,8 +328,9 @@ def run_experiment(
     (:data:`SETTINGS_FILE`) equal these, replaced with ``overwrite``, and otherwise
     refused. ``on_resume(count)`` is told how many results were reused.
 
-    ``protocol`` is OTB's OPE (one run per sequence, the default) or TRE (a run from each
-    segment's start; :mod:`siamevent.evaluation.protocol`); TRE runs no streaming evaluation.
+    ``protocol`` is OTB's OPE (one run per sequence, the default), TRE (a run from each
+    segment's start) or SRE (runs from perturbed init boxes; :mod:`siamevent.evaluation.protocol`);
+    only OPE runs the streaming evaluation.
     """
     from siamevent.io_utils import check_output_folder, exclusive_lock, remove_stale_temporaries
 
@@ -360,15 +361,14 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
     from siamevent.evaluation.plots import save_precision_plot, save_success_plot
     from siamevent.evaluation.report import write_markdown_report
 
-    starts = {seq.name: protocol.starts(seq.groundtruth) for seq in chosen}
-    tasks = [Task(name, dict(tracker_options.get(name, {})), str(seq.path), streaming, start)
-             for name in tracker_names for seq in chosen for start in starts[seq.name]]
-    stems = {(t.tracker, Path(t.sequence_dir).name, t.start_row): t.result_stem for t in tasks}
+    runs_of = {seq.name: protocol.runs(seq.groundtruth) for seq in chosen}
+    tasks = [Task(name, dict(tracker_options.get(name, {})), str(seq.path), streaming, run)
+             for name in tracker_names for seq in chosen for run in runs_of[seq.name]]
     by_name = {seq.name: seq for seq in chosen}
     resumed = []
     if resume:
         for task in list(tasks):
-            num_rows = len(by_name[Path(task.sequence_dir).name].groundtruth) - task.start_row
+            num_rows = len(by_name[Path(task.sequence_dir).name].groundtruth) - task.run.start_row
             outcome = _resumed_outcome(out_dir, task, num_rows)
             if outcome is not None:
                 resumed.append(outcome)
@@ -379,7 +379,7 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
     failures: dict[str, str] = {}
     scores: dict[str, TrackerScores] = {}
     compute_totals: dict[str, list[float]] = {}
-    segment_runs: dict[tuple[str, str], dict[int, np.ndarray]] = {}
+    finished_runs: dict[tuple[str, str], dict[Run, np.ndarray]] = {}
     for outcome in itertools.chain(resumed, _run_all(tasks, workers, progress)):
         if outcome.error is not None:
             if outcome.tracker not in failures:
@@ -391,7 +391,7 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
                 atomic_write_text(out_dir / outcome.tracker / f"{outcome.sequence}_error.txt", outcome.error)
             continue
         if id(outcome) not in resumed_ids:
-            _write_outcome(out_dir, outcome, stems[(outcome.tracker, outcome.sequence, outcome.start_row)])
+            _write_outcome(out_dir, outcome, outcome.run.stem(outcome.sequence))
         gt = by_name[outcome.sequence].groundtruth
         entry = scores.setdefault(outcome.tracker, TrackerScores())
         updates = outcome.compute_s[1:]
@@ -406,13 +406,13 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
         if protocol.name == "ope":
             entry.sequences[outcome.sequence] = sequence_curves(outcome.boxes, gt, skip_first=skip_first)
             continue
-        runs = segment_runs.setdefault((outcome.tracker, outcome.sequence), {})
-        runs[outcome.start_row] = outcome.boxes
-        if outcome.start_row == 0:
+        runs = finished_runs.setdefault((outcome.tracker, outcome.sequence), {})
+        runs[outcome.run] = outcome.boxes
+        if outcome.run == Run():
             entry.one_pass[outcome.sequence] = sequence_curves(outcome.boxes, gt, skip_first=skip_first)
-        if len(runs) == len(starts[outcome.sequence]):
+        if len(runs) == len(runs_of[outcome.sequence]):
             entry.sequences[outcome.sequence] = pooled_curves(
-                [(boxes, gt[row:]) for row, boxes in sorted(runs.items())], skip_first=skip_first)
+                [(runs[run], gt[run.start_row:]) for run in runs_of[outcome.sequence]], skip_first=skip_first)
     # Keep the order the user asked for, and sequences in dataset order.
     ordered = {}
     for name in tracker_names:
@@ -434,8 +434,11 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
     payload["settings"] = settings
     payload["resumed_results"] = len(resumed)
     payload["protocol"] = {"name": protocol.name}
-    if protocol.name != "ope":
-        payload["protocol"].update(segments=protocol.segments, starts=starts)
+    if protocol.name == "tre":
+        payload["protocol"].update(segments=protocol.segments,
+                                   starts={name: [run.start_row for run in runs] for name, runs in runs_of.items()})
+    elif protocol.name == "sre":
+        payload["protocol"]["shifts"] = [run.shift for run in runs_of[chosen[0].name]]
     if streaming is not None:
         payload["streaming_options"] = {"speed_factor": streaming.speed_factor, "min_step_us": streaming.min_step_us}
     atomic_write_text(out_dir / "results.json", json.dumps(payload, indent=2, allow_nan=True) + "\n")

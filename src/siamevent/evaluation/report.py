@@ -41,18 +41,22 @@ def per_sequence_table(per_tracker: dict[str, tuple[dict[str, Scores], Scores]],
 
 
 def experiment_markdown(result, sequence_names: list[str]) -> str:
-    tre = result.protocol.name == "tre"
-    first = "every run's first frame (its init box)" if tre else "First frame (init box)"
+    protocol = result.protocol.name
+    described = {
+        "ope": "Protocol: OPE (one run per sequence). First frame (init box)",
+        "tre": (f"Protocol: TRE, {result.protocol.segments} segments per sequence, each run from a segment's "
+                "start to the sequence's end, their rows pooled per sequence. Every run's first frame (its init box)"),
+        "sre": ("Protocol: SRE, twelve runs per sequence from init boxes shifted by 10 % of their size or "
+                "scaled by 0.8-1.2, their rows pooled per sequence. Every run's first frame (its init box)"),
+    }[protocol]
     parts = ["# Evaluation results", "",
-             (f"Protocol: TRE, {result.protocol.segments} segments per sequence, each run from a "
-              "segment's start to the sequence's end, their rows pooled per sequence. " if tre else
-              "Protocol: OPE (one run per sequence). ")
-             + f"{first[0].upper() + first[1:]} {'excluded' if result.skip_first else 'included'}; "
+             f"{described} {'excluded' if result.skip_first else 'included'}; "
              "precision score = AUC of precision over centre error / GT diagonal in [0, 1] "
              "(see docs/evaluation.md).", ""]
     overall = {name: s.overall.scores() for name, s in result.trackers.items()}
-    parts += [f"## Overall (Table I layout{', TRE' if tre else ''})", "", overall_table(overall, result.total_fps), ""]
-    if tre:
+    heading = "## Overall (Table I layout)" if protocol == "ope" else f"## Overall (Table I layout, {protocol.upper()})"
+    parts += [heading, "", overall_table(overall, result.total_fps), ""]
+    if protocol == "tre":
         one_pass = {name: mean_curves(list(s.one_pass.values())).scores() for name, s in result.trackers.items()}
         parts += ["## OPE (the runs from each sequence's first row)", "", overall_table(one_pass), ""]
     per = {name: ({q: c.scores() for q, c in s.sequences.items()}, overall[name])

@@ -188,8 +188,9 @@ class TrainConfig(StrictConfig):
     val_tracker_set: tuple[str, ...] = ()
     #: "tre": validate with OTB's temporal robustness evaluation, a run from the start of each of
     #: ``val_segments`` parts of every sequence (``siamevent evaluate --protocol tre``), which
-    #: varies less between near-equal networks than one run per sequence ("ope") does
-    val_protocol: Literal["ope", "tre"] = "ope"
+    #: varies less between near-equal networks than one run per sequence ("ope") does; "sre":
+    #: its spatial one, twelve runs from perturbed init boxes
+    val_protocol: Literal["ope", "tre", "sre"] = "ope"
     val_segments: int = 20
     #: also keep the weights of every validated step under ``val/`` in the run directory
     keep_val_checkpoints: bool = False

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from torch import nn
 
-from siamevent.evaluation.protocol import Protocol
+from siamevent.evaluation.protocol import Protocol, Run
 
 
 @dataclass(frozen=True)
@@ -27,7 +27,7 @@ class ValidationResult:
 
 class Validator:
     """Tracks ``Dataset(val_dir, split)`` with a copy of the network under training, once per
-    sequence (OPE) or from each segment's start (TRE, ``protocol``) as ``siamevent evaluate`` does."""
+    sequence (OPE) or in the runs of another ``protocol`` (TRE, SRE), as ``siamevent evaluate`` does."""
 
     def __init__(self, val_dir: str, split: str | None, tracker_preset: str | None,
                  tracker_set: tuple[str, ...] = (), protocol: Protocol = Protocol()):
@@ -60,14 +60,18 @@ class Validator:
         snapshot = copy.deepcopy(getattr(net, "module", net)).cpu().eval()
         curves, one_pass = {}, {}
         for sequence in self.dataset:
-            gt, runs = sequence.groundtruth, []
-            for row in self.protocol.starts(gt):
+            gt, tracked = sequence.groundtruth, []
+            for run in self.protocol.runs(gt):
                 tracker = self._tracker(snapshot)
-                result = (tracker.track_sequence(sequence) if row == 0 else
-                          tracker.track_sequence(sequence, init_box=gt[row], timestamps_us=sequence.timestamps_us[row:]))
-                runs.append((result.boxes, gt[row:]))
-            one_pass[sequence.name] = sequence_curves(*runs[0])
-            curves[sequence.name] = pooled_curves(runs) if len(runs) > 1 else one_pass[sequence.name]
+                if run == Run():
+                    result = tracker.track_sequence(sequence)
+                    one_pass[sequence.name] = sequence_curves(result.boxes, gt)
+                else:
+                    result = tracker.track_sequence(
+                        sequence, init_box=run.init_box(gt, (sequence.width, sequence.height)),
+                        timestamps_us=sequence.timestamps_us[run.start_row:] if run.start_row else None)
+                tracked.append((result.boxes, gt[run.start_row:]))
+            curves[sequence.name] = pooled_curves(tracked)
         return ValidationResult(
             success=mean_curves(list(curves.values())).success_score,
             per_sequence={name: round(c.success_score, 4) for name, c in curves.items()},
