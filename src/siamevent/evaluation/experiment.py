@@ -444,8 +444,10 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
     atomic_write_text(out_dir / "results.json", json.dumps(payload, indent=2, allow_nan=True) + "\n")
     write_markdown_report(result, out_dir / "results.md", [s.name for s in chosen])
     if ordered:
-        save_success_plot({n: s.overall for n, s in ordered.items()}, out_dir / "success_plot.png")
-        save_precision_plot({n: s.overall for n, s in ordered.items()}, out_dir / "precision_plot.png")
+        of = f" of {protocol.name.upper()}"  # as OTB titles them: "Success plots of OPE"
+        save_success_plot({n: s.overall for n, s in ordered.items()}, out_dir / "success_plot.png", "Success plot" + of)
+        save_precision_plot({n: s.overall for n, s in ordered.items()}, out_dir / "precision_plot.png",
+                            "Precision plot" + of)
     return result
 
 

@@ -23,24 +23,24 @@ def _save(plt, fig, path) -> None:
     plt.close(fig)
 
 
-def save_success_plot(curves: dict[str, Curves], path: str | Path) -> None:
+def save_success_plot(curves: dict[str, Curves], path: str | Path, title: str = "Success plot") -> None:
     """Success rate against the overlap threshold; legend ranked by success score."""
     plt, fig, ax = _figure()
     for name, c in sorted(curves.items(), key=lambda item: -item[1].success_score):
         ax.plot(SUCCESS_THRESHOLDS, c.success, label=f"{name} [{c.success_score:.3f}]")
-    ax.set(xlabel="Overlap threshold", ylabel="Success rate", title="Success plot", xlim=(0, 1), ylim=(0, 1.05))
+    ax.set(xlabel="Overlap threshold", ylabel="Success rate", title=title, xlim=(0, 1), ylim=(0, 1.05))
     ax.grid(True, alpha=0.3)
     ax.legend(loc="lower left", fontsize=8)
     _save(plt, fig, path)
 
 
-def save_precision_plot(curves: dict[str, Curves], path: str | Path) -> None:
+def save_precision_plot(curves: dict[str, Curves], path: str | Path, title: str = "Precision plot") -> None:
     """Precision against the centre-error threshold (px); legend ranked by precision@20."""
     plt, fig, ax = _figure()
     for name, c in sorted(curves.items(), key=lambda item: -item[1].precision_at_20):
         ax.plot(PRECISION_THRESHOLDS_PX, c.precision, label=f"{name} [{c.precision_at_20:.3f}]")
     ax.axvline(PRECISION_AT_PX, color="grey", lw=0.5)
-    ax.set(xlabel="Location error threshold (px)", ylabel="Precision", title="Precision plot",
+    ax.set(xlabel="Location error threshold (px)", ylabel="Precision", title=title,
            xlim=(0, PRECISION_THRESHOLDS_PX[-1]), ylim=(0, 1.05))
     ax.grid(True, alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
