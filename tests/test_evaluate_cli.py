@@ -128,6 +128,8 @@ def test_tre_runs_from_each_segment_start_and_pools_their_rows(tmp_path, capsys)
     assert "OPE" in capsys.readouterr().err
     assert main([*args, "--out", str(tmp_path / "s"), "--protocol", "tre", "--segments", "0"]) == 1
     assert "--segments must be at least 1" in capsys.readouterr().err
+    assert main([*args, "--out", str(tmp_path / "s"), "--segments", "4"]) == 1
+    assert "--protocol ope has none" in capsys.readouterr().err
 
 
 def test_sre_runs_from_twelve_perturbed_init_boxes(tmp_path, capsys):

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-from siamevent.evaluation.protocol import OTB_TRE_SEGMENTS
-
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -41,8 +39,8 @@ def register(subparsers) -> None:
                         help="OTB's one-pass evaluation (default); its temporal robustness evaluation, a run "
                              "from the start of each of --segments parts of every sequence (tre); or its "
                              "spatial robustness evaluation, twelve runs from shifted and scaled init boxes (sre)")
-    parser.add_argument("--segments", type=int, default=OTB_TRE_SEGMENTS, metavar="N",
-                        help=f"TRE: parts per sequence (default {OTB_TRE_SEGMENTS}, OTB's)")
+    parser.add_argument("--segments", type=int, default=None, metavar="N",
+                        help="TRE: parts per sequence (default 20, OTB's)")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace the results of another evaluation in OUT (default: resume them when "
                              "OUT/evaluate_settings.json matches this run's settings, refuse otherwise)")
@@ -54,13 +52,16 @@ def run(args: argparse.Namespace) -> int:
 
     from siamevent.errors import SiamEventError
     from siamevent.evaluation.experiment import run_experiment
-    from siamevent.evaluation.protocol import Protocol
+    from siamevent.evaluation.protocol import OTB_TRE_SEGMENTS, Protocol
     from siamevent.evaluation.registry import parse_tracker_names
     from siamevent.evaluation.report import overall_table
     from siamevent.evaluation.streaming import StreamingOptions
     from siamevent.tracking.config import parse_tracker_overrides
 
     names = parse_tracker_names(args.trackers)
+    if args.segments is not None and args.protocol != "tre":
+        raise SiamEventError(f"--segments cuts sequences for --protocol tre; --protocol {args.protocol} has none")
+    protocol = Protocol(args.protocol, OTB_TRE_SEGMENTS if args.segments is None else args.segments)
     if args.workers < 1:
         raise SiamEventError(f"--workers must be at least 1, got {args.workers}")
     options = {"siamevent": parse_tracker_overrides(args.tracker_set)}
@@ -77,14 +78,14 @@ def run(args: argparse.Namespace) -> int:
     result = run_experiment(
         args.dataset, names, args.out, workers=args.workers, sequences=sequences,
         streaming=StreamingOptions(speed_factor=args.speed_factor) if args.streaming else None,
-        tracker_options=options, skip_first=not args.include_first, protocol=Protocol(args.protocol, args.segments),
+        tracker_options=options, skip_first=not args.include_first, protocol=protocol,
         progress=sys.stderr.isatty(), on_failure=report_failure, overwrite=args.overwrite,
         on_resume=lambda count: print(f"resuming {args.out}: {count} result(s) of the interrupted run reused",
                                       file=sys.stderr),
     )
     if result.trackers:
         if args.protocol == "tre":
-            print(f"TRE, {args.segments} segments per sequence:")
+            print(f"TRE, {protocol.segments} segments per sequence:")
         elif args.protocol == "sre":
             print("SRE, twelve perturbed init boxes per sequence:")
         print(overall_table({n: s.overall.scores() for n, s in result.trackers.items()}, result.total_fps))

@@ -45,10 +45,6 @@ class Task:
     #: where the run starts (TRE's segments, SRE's init boxes; OPE's by default)
     run: Run = Run()
 
-    @property
-    def result_stem(self) -> str:
-        return self.run.stem(Path(self.sequence_dir).name)
-
 
 @dataclass
 class TaskOutcome:
@@ -275,7 +271,8 @@ def _resumed_outcome(out_dir: Path, task: Task, num_rows: int) -> TaskOutcome | 
     """The outcome a killed run with the same settings already wrote, if it is whole."""
     from siamevent.data.sequence import read_boxes
 
-    sequence, stem = Path(task.sequence_dir).name, task.result_stem
+    sequence = Path(task.sequence_dir).name
+    stem = task.run.stem(sequence)
     boxes_path = out_dir / task.tracker / f"{stem}.txt"
     time_path = out_dir / task.tracker / f"{stem}_time.txt"
     streaming_path = out_dir / "streaming" / task.tracker / f"{sequence}.txt"
@@ -380,6 +377,7 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
     scores: dict[str, TrackerScores] = {}
     compute_totals: dict[str, list[float]] = {}
     finished_runs: dict[tuple[str, str], dict[Run, np.ndarray]] = {}
+    sequence_compute: dict[tuple[str, str], list[float]] = {}  # updates and their seconds, over all runs
     for outcome in itertools.chain(resumed, _run_all(tasks, workers, progress)):
         if outcome.error is not None:
             if outcome.tracker not in failures:
@@ -388,19 +386,18 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
                 if on_failure is not None:
                     on_failure(outcome.tracker, failures[outcome.tracker])
             if "\n" in outcome.error:
-                atomic_write_text(out_dir / outcome.tracker / f"{outcome.sequence}_error.txt", outcome.error)
+                atomic_write_text(out_dir / outcome.tracker / f"{outcome.run.stem(outcome.sequence)}_error.txt",
+                                  outcome.error)
             continue
         if id(outcome) not in resumed_ids:
             _write_outcome(out_dir, outcome, outcome.run.stem(outcome.sequence))
         gt = by_name[outcome.sequence].groundtruth
         entry = scores.setdefault(outcome.tracker, TrackerScores())
         updates = outcome.compute_s[1:]
-        sequence_compute = entry.fps.setdefault(outcome.sequence, [0, 0.0])
-        sequence_compute[0] += len(updates)
-        sequence_compute[1] += float(updates.sum())
-        compute_totals.setdefault(outcome.tracker, [0, 0.0])
-        compute_totals[outcome.tracker][0] += len(updates)
-        compute_totals[outcome.tracker][1] += float(updates.sum())
+        for totals in (sequence_compute.setdefault((outcome.tracker, outcome.sequence), [0, 0.0]),
+                       compute_totals.setdefault(outcome.tracker, [0, 0.0])):
+            totals[0] += len(updates)
+            totals[1] += float(updates.sum())
         if outcome.streaming_boxes is not None:
             entry.streaming[outcome.sequence] = sequence_curves(outcome.streaming_boxes, gt, skip_first=skip_first)
         if protocol.name == "ope":
@@ -418,7 +415,8 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
     for name in tracker_names:
         if name in scores:
             entry = scores[name]
-            entry.fps = {seq: (n / s if s > 0 else float("inf")) for seq, (n, s) in entry.fps.items()}
+            entry.fps = {seq: (n / s if s > 0 else float("inf"))
+                         for (tracker, seq), (n, s) in sequence_compute.items() if tracker == name}
             entry.sequences = {s.name: entry.sequences[s.name] for s in chosen if s.name in entry.sequences}
             entry.one_pass = {s.name: entry.one_pass[s.name] for s in chosen if s.name in entry.one_pass}
             entry.streaming = {s.name: entry.streaming[s.name] for s in chosen if s.name in entry.streaming}
