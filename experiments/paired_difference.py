@@ -1,12 +1,13 @@
 """Is one evaluation's tracker better than another's on the same sequences? Paired by sequence.
 
 Reads two ``results.json`` files of ``siamevent evaluate`` (or of ``experiments/tracker_variants.py``,
-one folder per variant) and prints, per sequence, the success scores of A and B and their
+one folder per variant), or two trackers of one file, and prints, per sequence, the success scores of A and B and their
 difference, then the mean difference with its standard error over sequences and a 95 % interval
 from resampling the sequences (paired bootstrap). An interval that holds 0 means these sequences
 cannot tell the two apart.
 
     python experiments/paired_difference.py /work/out/s12/tre4/rd6to10/results.json /work/out/s12/tre4/s9/results.json
+    python experiments/paired_difference.py OUT/results.json OUT/results.json --tracker siamevent --tracker-b siamfc
 """
 
 from __future__ import annotations
@@ -35,12 +36,14 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("a", type=Path, help="results.json of tracker A")
     parser.add_argument("b", type=Path, help="results.json of tracker B")
-    parser.add_argument("--tracker", default="siamevent", help="tracker name in both files (default siamevent)")
+    parser.add_argument("--tracker", default="siamevent", help="tracker A's name in its file (default siamevent)")
+    parser.add_argument("--tracker-b", default=None, help="tracker B's name in its file (default: --tracker); "
+                        "A and B may then be one file")
     parser.add_argument("--ope", action="store_true", help="of a TRE evaluation, compare its runs from row 0 only")
     parser.add_argument("--resamples", type=int, default=10_000)
     args = parser.parse_args()
     a = success_by_sequence(args.a, args.tracker, args.ope)
-    b = success_by_sequence(args.b, args.tracker, args.ope)
+    b = success_by_sequence(args.b, args.tracker_b or args.tracker, args.ope)
     names = [n for n in a if n in b]
     if len(names) < 2:
         raise SystemExit(f"the two files share {len(names)} sequence(s); a paired comparison needs at least 2")
