@@ -173,9 +173,15 @@ def assert_one_line_failure(command: str, code, err: str) -> None:
         assert len(ours[-1]) < 1_000
 
 
-def fuzz_run(capsys, command: str, argv: list[str]) -> None:
+def fuzz_run(capsys, command: str, argv: list[str], cwd) -> None:
+    """Run in ``cwd``: a fuzzed relative path (``--out a,b,c,d``) must not land in the checkout."""
     capsys.readouterr()
-    code = main([command, *argv])
+    before = os.getcwd()
+    os.chdir(cwd)
+    try:
+        code = main([command, *argv])
+    finally:
+        os.chdir(before)
     assert_one_line_failure(command, code, capsys.readouterr().err)
 
 
@@ -199,7 +205,7 @@ def test_fuzz_track(cli_inputs, tmp_path, capsys, data):
     argv = [positional, "--out", str(tmp_path / "boxes.txt"), "--timestamps", str(cli_inputs / "ts.txt")]
     for flag, value in pairs:
         argv += [flag, value]
-    fuzz_run(capsys, "track", argv)
+    fuzz_run(capsys, "track", argv, tmp_path)
 
 
 @FUZZ
@@ -209,7 +215,7 @@ def test_fuzz_simulate(tmp_path, capsys, data):
     argv = [positional, "--out", str(tmp_path / "seq")]
     for flag, value in pairs:
         argv += [flag, value]
-    fuzz_run(capsys, "simulate", argv)
+    fuzz_run(capsys, "simulate", argv, tmp_path)
 
 
 @FUZZ
@@ -219,7 +225,7 @@ def test_fuzz_evaluate(tmp_path, capsys, data):
     argv = ["--dataset", str(tmp_path / "none"), "--trackers", "kcf", "--out", str(tmp_path / "out")]
     for flag, value in pairs:
         argv += [flag, value]
-    fuzz_run(capsys, "evaluate", argv)
+    fuzz_run(capsys, "evaluate", argv, tmp_path)
 
 
 @FUZZ
@@ -231,7 +237,7 @@ def test_fuzz_train(tmp_path, capsys, data, bad_set):
     argv = ["--config", "fast", "--out", str(tmp_path / "run"), "--set", bad_set]
     for flag, value in pairs:
         argv += [flag, value]
-    fuzz_run(capsys, "train", argv)
+    fuzz_run(capsys, "train", argv, tmp_path)
 
 
 def test_scientific_notation_in_set_and_tracker_set():
