@@ -73,6 +73,10 @@ class TrackerScores:
         return mean_curves(list(self.sequences.values()))
 
     @property
+    def overall_one_pass(self) -> Curves | None:
+        return mean_curves(list(self.one_pass.values())) if self.one_pass else None
+
+    @property
     def overall_streaming(self) -> Curves | None:
         return mean_curves(list(self.streaming.values())) if self.streaming else None
 
@@ -98,7 +102,7 @@ class ExperimentResult:
             }
             if scores.one_pass:
                 entry["ope"] = {
-                    "overall": mean_curves(list(scores.one_pass.values())).scores().to_dict(),
+                    "overall": scores.overall_one_pass.scores().to_dict(),
                     "sequences": {seq: c.scores().to_dict() for seq, c in scores.one_pass.items()},
                 }
             if scores.streaming:
@@ -122,13 +126,7 @@ def run_task(task: Task) -> TaskOutcome:
 
         if "torch" in sys.modules:
             sys.modules["torch"].set_num_threads(1)
-        if task.run == Run():
-            result = tracker.track_sequence(sequence)
-        else:
-            row = task.run.start_row
-            result = tracker.track_sequence(
-                sequence, init_box=task.run.init_box(sequence.groundtruth, (sequence.width, sequence.height)),
-                timestamps_us=sequence.timestamps_us[row:] if row else None)
+        result = task.run.track(tracker, sequence)
         outcome.boxes, outcome.compute_s = result.boxes, result.compute_s
         if task.streaming is not None:
             streamed = stream_track(make_tracker(task.tracker, **task.options), sequence, task.streaming)
@@ -400,12 +398,9 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
             totals[1] += float(updates.sum())
         if outcome.streaming_boxes is not None:
             entry.streaming[outcome.sequence] = sequence_curves(outcome.streaming_boxes, gt, skip_first=skip_first)
-        if protocol.name == "ope":
-            entry.sequences[outcome.sequence] = sequence_curves(outcome.boxes, gt, skip_first=skip_first)
-            continue
         runs = finished_runs.setdefault((outcome.tracker, outcome.sequence), {})
         runs[outcome.run] = outcome.boxes
-        if outcome.run == Run():
+        if protocol.name == "tre" and outcome.run == Run():
             entry.one_pass[outcome.sequence] = sequence_curves(outcome.boxes, gt, skip_first=skip_first)
         if len(runs) == len(runs_of[outcome.sequence]):
             entry.sequences[outcome.sequence] = pooled_curves(
@@ -431,12 +426,7 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
     payload["skipped_sequences"] = skipped
     payload["settings"] = settings
     payload["resumed_results"] = len(resumed)
-    payload["protocol"] = {"name": protocol.name}
-    if protocol.name == "tre":
-        payload["protocol"].update(segments=protocol.segments,
-                                   starts={name: [run.start_row for run in runs] for name, runs in runs_of.items()})
-    elif protocol.name == "sre":
-        payload["protocol"]["shifts"] = [run.shift for run in runs_of[chosen[0].name]]
+    payload["protocol"] = protocol.summary(runs_of)
     if streaming is not None:
         payload["streaming_options"] = {"speed_factor": streaming.speed_factor, "min_step_us": streaming.min_step_us}
     atomic_write_text(out_dir / "results.json", json.dumps(payload, indent=2, allow_nan=True) + "\n")

@@ -55,6 +55,14 @@ class Run:
         box = np.asarray(groundtruth[self.start_row], dtype=np.float64)
         return box if self.shift is None else shifted_box(box, self.shift, image_size)
 
+    def track(self, tracker, sequence):
+        """``tracker.track_sequence`` started as this run starts (OPE's run: the sequence's defaults)."""
+        if self == Run():
+            return tracker.track_sequence(sequence)
+        return tracker.track_sequence(
+            sequence, init_box=self.init_box(sequence.groundtruth, (sequence.width, sequence.height)),
+            timestamps_us=sequence.timestamps_us[self.start_row:] if self.start_row else None)
+
 
 def shifted_box(box, shift: str, image_size: tuple[int, int]) -> np.ndarray:
     """``box`` (x, y, w, h) perturbed by SRE's ``shift``, clipped to the ``(width, height)`` image."""
@@ -85,6 +93,15 @@ class Protocol:
         if self.name == "sre":
             return [Run(0, name) for name, _, _ in SRE_SHIFTS]
         return [Run()]
+
+    def summary(self, runs_of: dict[str, list[Run]]) -> dict:
+        """What ``results.json`` says of the protocol, given each sequence's runs."""
+        if self.name == "tre":
+            return {"name": "tre", "segments": self.segments,
+                    "starts": {name: [run.start_row for run in runs] for name, runs in runs_of.items()}}
+        if self.name == "sre":
+            return {"name": "sre", "shifts": [name for name, _, _ in SRE_SHIFTS]}
+        return {"name": "ope"}
 
     def settings(self) -> dict:
         """What an evaluation records of the protocol (nothing for OPE, so older runs still resume)."""

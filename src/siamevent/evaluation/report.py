@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from siamevent.evaluation.metrics import Scores, mean_curves
+from siamevent.evaluation.metrics import Scores
 from siamevent.io_utils import atomic_write_text
 
 PAPER_METRICS = (("Success score", "success_score"), ("Precision score", "precision_score"),
@@ -57,7 +57,7 @@ def experiment_markdown(result, sequence_names: list[str]) -> str:
     heading = "## Overall (Table I layout)" if protocol == "ope" else f"## Overall (Table I layout, {protocol.upper()})"
     parts += [heading, "", overall_table(overall, result.total_fps), ""]
     if protocol == "tre":
-        one_pass = {name: mean_curves(list(s.one_pass.values())).scores() for name, s in result.trackers.items()}
+        one_pass = {name: s.overall_one_pass.scores() for name, s in result.trackers.items()}
         parts += ["## OPE (the runs from each sequence's first row)", "", overall_table(one_pass), ""]
     per = {name: ({q: c.scores() for q, c in s.sequences.items()}, overall[name])
            for name, s in result.trackers.items()}

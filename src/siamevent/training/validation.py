@@ -62,14 +62,9 @@ class Validator:
         for sequence in self.dataset:
             gt, tracked = sequence.groundtruth, []
             for run in self.protocol.runs(gt):
-                tracker = self._tracker(snapshot)
+                result = run.track(self._tracker(snapshot), sequence)
                 if run == Run():
-                    result = tracker.track_sequence(sequence)
                     one_pass[sequence.name] = sequence_curves(result.boxes, gt)
-                else:
-                    result = tracker.track_sequence(
-                        sequence, init_box=run.init_box(gt, (sequence.width, sequence.height)),
-                        timestamps_us=sequence.timestamps_us[run.start_row:] if run.start_row else None)
                 tracked.append((result.boxes, gt[run.start_row:]))
             curves[sequence.name] = pooled_curves(tracked)
         return ValidationResult(
