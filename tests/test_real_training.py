@@ -589,3 +589,37 @@ def test_a_hung_loader_worker_ends_training_with_a_resumable_error(split_dir, tm
     finally:
         cv2.setNumThreads(threads)
     assert (tmp_path / "run" / "last.pt").is_file() and not (tmp_path / "run" / "model.pt").exists()
+
+
+def test_combined_simulations_train_on_every_realisation_and_share_their_frames(tmp_path):
+    import subprocess
+    import sys
+
+    from siamevent.training.pairs import DatasetSource
+
+    video = tmp_path / "video"
+    video.mkdir()
+    sets = []
+    for tag in ("c15", "c22"):
+        root = tmp_path / tag
+        sequence = write_sequence(root / "clip", seed=3)
+        meta = json.loads((sequence.path / "meta.json").read_text())
+        meta["source"] = {"kind": "folder", "path": str(video), "frames_dir": str(video)}
+        (sequence.path / "meta.json").write_text(json.dumps(meta))
+        (root / "splits.json").write_text(json.dumps({"train": ["clip"]}))
+        sets.append(root)
+    out = tmp_path / "combined"
+    script = Path(__file__).resolve().parents[1] / "experiments" / "combine_datasets.py"
+    run = subprocess.run([sys.executable, str(script), "--out", str(out), str(sets[0]), f"c22={sets[1]}"],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert Dataset(out, split="train").names == ["clip", "clip@c22"]
+    assert (out / "clip@c22").resolve() == (sets[1] / "clip").resolve()
+    config = tiny_config(out, data_split="train", pairs={"edge_init": True, "min_events": 5})
+    source = DatasetSource(config, out, split="train")
+    first, second = source.track(0), source.track(1)
+    assert first.frames is second.frames  # one video's frames decoded once for both realisations
+    assert first.events is not second.events
+    again = subprocess.run([sys.executable, str(script), "--out", str(out), str(sets[0])],
+                           capture_output=True, text=True)
+    assert again.returncode == 2 and "exists" in again.stderr

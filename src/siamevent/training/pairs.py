@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -155,9 +156,21 @@ class DatasetSource:
         self.model_takes_frames = config.model.representation == "frames"
         self.strict_frames = self.model_takes_frames or config.train.distill_from is not None
         self._tracks: dict[int, Track] = {}
+        self._frames: dict[tuple, _FrameFiles] = {}
 
     def track_for(self, epoch: int, index: int, rng: np.random.Generator) -> Track:
         return self.track(int(rng.integers(len(self.dataset))))
+
+    def _frame_files(self, sequence) -> _FrameFiles:
+        """Decoded frames, shared by sequences simulated from one video with other simulator settings
+        (experiments/combine_datasets.py): their frames are the same images, held once."""
+        source = sequence.meta.get("source")
+        origin = (source.get("frames_dir") or source.get("path")) if isinstance(source, dict) else None
+        key = ((os.path.realpath(origin), sequence.width, sequence.height, len(sequence.groundtruth))
+               if isinstance(origin, str) else (str(sequence.path),))
+        if key not in self._frames:
+            self._frames[key] = _FrameFiles(sequence.frame_paths())
+        return self._frames[key]
 
     def track(self, key: int) -> Track:
         """Sequence ``key`` of the dataset, read on first use."""
@@ -165,7 +178,7 @@ class DatasetSource:
             sequence = self.dataset[key]
             frames = None
             if self.needs_frames and (sequence.has_frames or self.strict_frames):
-                frames = _FrameFiles(sequence.frame_paths())
+                frames = self._frame_files(sequence)
             events = None if self.model_takes_frames else sequence.events()
             self._tracks[key] = Track(sequence.path.name, events, sequence.groundtruth,
                                       sequence.timestamps_us, frames)
