@@ -8,7 +8,6 @@ import struct
 import subprocess
 import sys
 
-import cv2
 import numpy as np
 import pytest
 

@@ -98,3 +98,40 @@ def test_a_broken_video_fails_alone(collection, tmp_path, capsys):
     errors = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
     assert len(errors) == 1 and errors[0].startswith("siamevent simulate: error: beta: ") and "GT rows" in errors[0]
     assert Dataset(out).names == ["alpha", "gamma"]
+
+
+def test_sigterm_stops_a_parallel_run_without_simulating_the_queue(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    root = tmp_path / "videos"
+    for k in range(40):
+        _write_video(root, f"video{k:02d}", 2 + k % 4)
+    out = tmp_path / "out"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "siamevent.cli", "simulate", str(root), "--out", str(out), "--workers", "2",
+         "--no-blur"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "OMP_NUM_THREADS": "1"})
+    try:
+        deadline = time.monotonic() + 180
+        while not (out.is_dir() and any(not p.name.startswith(".") for p in out.iterdir())):
+            assert process.poll() is None, process.stderr.read()[-3000:]
+            assert time.monotonic() < deadline, "no video was simulated in 180 s"
+            time.sleep(0.05)
+        process.send_signal(signal.SIGTERM)
+        _, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 128 + signal.SIGTERM, err[-3000:]
+    assert err.strip().splitlines()[-1] == "siamevent simulate: terminated" and "Traceback" not in err, err
+    done = [p.name for p in out.iterdir() if not p.name.startswith(".")]
+    assert 1 <= len(done) < 40  # the queued videos were dropped, not simulated first
+    for name in done:  # and what is there is whole: only complete videos are renamed into place
+        assert len(Sequence(out / name).groundtruth) == NUM_FRAMES
+    report = simulate_folder(root, out, blur_ns=(), progress=False)  # the next run completes the rest
+    assert sum(r.status == "skipped" for r in report.results) == len(done)
+    assert sum(r.status == "simulated" for r in report.results) == 40 - len(done)

@@ -437,3 +437,58 @@ def test_torchrun_two_processes_with_gloo(dataset_dir, tmp_path):
     log = _log(out)
     assert [r["step"] for r in log] == [1, 2] and all(np.isfinite(r["loss"]) for r in log)
     load_model(out / "model.pt")
+
+
+def _children(pid: int) -> list[int]:
+    children = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # the process ended while we looked
+            continue
+        if int(fields[1]) == pid:
+            children.append(int(stat.parent.name))
+    return children
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc to find the worker processes")
+def test_sigterm_stops_training_with_its_loader_workers(dataset_dir, tmp_path):
+    import signal
+    import time
+
+    # `kill PID` on a nohup'd run: before, the trainer died at once and its data-loader worker
+    # lived on as an orphan, still holding its copy of the training events.
+    config = tiny_config(dataset_dir, epochs=1000, num_workers=1)
+    config.save(tmp_path / "tiny.json")
+    out = tmp_path / "run"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "siamevent.cli", "train", "--config", str(tmp_path / "tiny.json"), "--out", str(out),
+         "--no-progress"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    try:
+        deadline = time.monotonic() + 180
+        while not ((out / "train_log.jsonl").exists() and len(_log(out)) >= 3 and _children(process.pid)):
+            assert process.poll() is None, process.stderr.read()[-3000:]
+            assert time.monotonic() < deadline, "the run logged no steps in 180 s"
+            time.sleep(0.2)
+        workers = _children(process.pid)
+        process.send_signal(signal.SIGTERM)
+        _, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 128 + signal.SIGTERM
+    assert err.strip().splitlines()[-1] == "siamevent train: terminated" and "Traceback" not in err
+    deadline = time.monotonic() + 10
+    while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(pid) for pid in workers), "a data-loader worker outlived the run"
+    assert (out / "last.pt").exists() and not (out / "model.pt").exists()

@@ -13,7 +13,9 @@ import contextlib
 import importlib
 import os
 import re
+import signal
 import sys
+import threading
 import warnings
 
 from siamevent import __version__
@@ -144,6 +146,34 @@ def warnings_as_one_line(command: str):
         warnings.formatwarning = original
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``kill PID``), raised in the main thread as Ctrl-C raises KeyboardInterrupt, so that
+    the same clean-up runs: a training run's data-loader workers stop with it instead of living on
+    as orphans (each holding a copy of the training events), and partial outputs are removed."""
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signal handlers can only be set from the main thread (main() called by a library)
+        return
+    owner = os.getpid()
+
+    def handle(signum, frame):
+        if os.getpid() != owner:
+            # A forked child (a DataLoader worker) inherited this handler: end as SIGTERM ends it.
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        raise Terminated()
+
+    previous = signal.signal(signal.SIGTERM, handle)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -162,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
         return code
 
     try:
-        with warnings_as_one_line(command):
+        with warnings_as_one_line(command), sigterm_as_interrupt():
             return int(args.func(args) or 0)
     except BrokenPipeError:
         # The reader went away (`siamevent info F | head`). The Python docs' recipe: point
@@ -172,7 +202,10 @@ def main(argv: list[str] | None = None) -> int:
         return 141  # 128 + SIGPIPE, what a shell reports for a writer killed by a closed pipe
     except SiamEventError as exc:
         return fail(str(exc))
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        if isinstance(exc, Terminated):
+            print(f"siamevent {command}: terminated", file=sys.stderr)
+            return 128 + signal.SIGTERM
         print(f"siamevent {command}: interrupted", file=sys.stderr)
         return 130
     except MemoryError:

@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -85,6 +85,17 @@ class FolderReport:
     @property
     def num_events(self) -> int:
         return sum(r.num_events for r in self.results if r.status != "failed")
+
+
+def _use_a_thread_lock_for_tqdm() -> None:
+    # tqdm's default lock is a multiprocessing semaphore, registered by the worker that makes it.
+    # Pool.terminate() kills a worker before it can release that (the resource tracker then
+    # warns of "leaked semaphore objects"); the workers' bars are disabled, so a thread lock loses nothing.
+    tqdm.set_lock(threading.RLock())
+
+
+def _simulate_job(job: tuple) -> VideoResult:
+    return _simulate_one(*job)
 
 
 def _simulate_one(entry: str, out: str, config: SimulatorConfig, fps, upsample_fps, blur_ns) -> VideoResult:
@@ -165,21 +176,24 @@ def simulate_folder(
     bar = tqdm(total=len(todo), desc="simulate", unit="video", disable=not progress)
     args = [(str(e), str(t), config, fps, upsample_fps, tuple(blur_ns)) for e, t in todo]
     if workers == 1 or len(todo) <= 1:
-        for job in args:
-            result = _simulate_one(*job)
+        results = map(_simulate_job, args)
+        pool = None
+    else:
+        # spawn, not fork: a process that already ran numba's or torch's OpenMP cannot fork safely.
+        # A Pool, not a ProcessPoolExecutor: leaving its block on Ctrl-C or SIGTERM terminates the
+        # workers, where the executor would first simulate every video still queued.
+        pool = multiprocessing.get_context("spawn").Pool(workers, initializer=_use_a_thread_lock_for_tqdm)
+        results = pool.imap_unordered(_simulate_job, args)
+    try:
+        for result in results:
             report.results.append(result)
             bar.set_postfix_str(result.name)
             bar.update()
-    else:
-        # spawn, not fork: a process that already ran numba's or torch's OpenMP cannot fork safely.
-        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = [pool.submit(_simulate_one, *job) for job in args]
-            for future in as_completed(futures):
-                result = future.result()
-                report.results.append(result)
-                bar.set_postfix_str(result.name)
-                bar.update()
-    bar.close()
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.terminate()
+            pool.join()
     report.results.sort(key=lambda r: r.name)
     report.seconds = time.perf_counter() - start
     report.disk_bytes = sum(directory_bytes(out_dir / r.name) for r in report.results if r.status != "failed")
