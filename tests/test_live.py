@@ -33,6 +33,7 @@ from siamevent.models import SiamEventNet
 from siamevent.tracking.render import timestamps_every
 from siamevent.training.checkpoint import save_checkpoint
 from siamevent.training.config import ExperimentConfig
+from processes import is_running
 from test_tracker import SMALL_MODEL, make_tracker, moving_square
 
 try:
@@ -532,17 +533,10 @@ def test_the_child_reader_exits_when_its_parent_is_killed(shared_data):
         time.sleep(1.0)
         parent.kill()
         parent.wait(timeout=10)
-        deadline, state = time.monotonic() + 15, "running"
-        while time.monotonic() < deadline:
-            try:
-                with open(f"/proc/{child}/status") as status:
-                    state = status.read().split("State:")[1].split()[0]
-            except FileNotFoundError:
-                state = "gone"
-            if state in ("gone", "Z"):  # exited (a zombie until whoever adopted it reaps it)
-                break
+        deadline = time.monotonic() + 15
+        while is_running(child) and time.monotonic() < deadline:
             time.sleep(0.2)
-        assert state in ("gone", "Z"), f"the reader process {child} is still {state}"
+        assert not is_running(child), f"the reader process {child} is still running"
     finally:
         parent.kill()
         replay.stop()

@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
 
 import cv2
 import numpy as np
@@ -101,12 +106,6 @@ def test_a_broken_video_fails_alone(collection, tmp_path, capsys):
 
 
 def test_sigterm_stops_a_parallel_run_without_simulating_the_queue(tmp_path):
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
-
     root = tmp_path / "videos"
     for k in range(40):
         _write_video(root, f"video{k:02d}", 2 + k % 4)

@@ -22,6 +22,8 @@ from siamevent.training.losses import balanced_logistic_loss, balanced_weights, 
 from siamevent.geometry import pixels_in_region
 from siamevent.training.pairs import GeneratorSource, PairSampler, TrainingPair, collate_pairs
 
+from processes import HAS_PROC, children, is_running
+
 WIDTH, HEIGHT, ROWS, ROW_US = 96, 72, 16, 20_000
 
 
@@ -439,27 +441,8 @@ def test_torchrun_two_processes_with_gloo(dataset_dir, tmp_path):
     load_model(out / "model.pt")
 
 
-def _children(pid: int) -> list[int]:
-    children = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:  # the process ended while we looked
-            continue
-        if int(fields[1]) == pid:
-            children.append(int(stat.parent.name))
-    return children
 
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
-@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc to find the worker processes")
+@pytest.mark.skipif(not HAS_PROC, reason="needs Linux /proc to find the worker processes")
 def test_sigterm_stops_training_with_its_loader_workers(dataset_dir, tmp_path):
     import signal
     import time
@@ -475,11 +458,11 @@ def test_sigterm_stops_training_with_its_loader_workers(dataset_dir, tmp_path):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
     try:
         deadline = time.monotonic() + 180
-        while not ((out / "train_log.jsonl").exists() and len(_log(out)) >= 3 and _children(process.pid)):
+        while not ((out / "train_log.jsonl").exists() and len(_log(out)) >= 3 and children(process.pid)):
             assert process.poll() is None, process.stderr.read()[-3000:]
             assert time.monotonic() < deadline, "the run logged no steps in 180 s"
             time.sleep(0.2)
-        workers = _children(process.pid)
+        workers = children(process.pid)
         process.send_signal(signal.SIGTERM)
         _, err = process.communicate(timeout=60)
     finally:
@@ -488,7 +471,7 @@ def test_sigterm_stops_training_with_its_loader_workers(dataset_dir, tmp_path):
     assert process.returncode == 128 + signal.SIGTERM
     assert err.strip().splitlines()[-1] == "siamevent train: terminated" and "Traceback" not in err
     deadline = time.monotonic() + 10
-    while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
+    while any(is_running(pid) for pid in workers) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not any(_alive(pid) for pid in workers), "a data-loader worker outlived the run"
+    assert not any(is_running(pid) for pid in workers), "a data-loader worker outlived the run"
     assert (out / "last.pt").exists() and not (out / "model.pt").exists()

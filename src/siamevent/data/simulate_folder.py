@@ -94,14 +94,12 @@ def _use_a_thread_lock_for_tqdm() -> None:
     tqdm.set_lock(threading.RLock())
 
 
-def _simulate_job(job: tuple) -> VideoResult:
-    return _simulate_one(*job)
-
-
-def _simulate_one(entry: str, out: str, config: SimulatorConfig, fps, upsample_fps, blur_ns) -> VideoResult:
+def _simulate_one(job: tuple) -> VideoResult:
+    """One video: ``job`` is (entry, out, config, fps, upsample_fps, blur_ns), one argument for Pool.imap."""
     from siamevent.data.inputs import load_video_input
     from siamevent.data.simulate_sequence import simulate_to_sequence
 
+    entry, out, config, fps, upsample_fps, blur_ns = job
     name = Path(out).name
     start = time.perf_counter()
     try:
@@ -176,14 +174,14 @@ def simulate_folder(
     bar = tqdm(total=len(todo), desc="simulate", unit="video", disable=not progress)
     args = [(str(e), str(t), config, fps, upsample_fps, tuple(blur_ns)) for e, t in todo]
     if workers == 1 or len(todo) <= 1:
-        results = map(_simulate_job, args)
+        results = map(_simulate_one, args)
         pool = None
     else:
         # spawn, not fork: a process that already ran numba's or torch's OpenMP cannot fork safely.
         # A Pool, not a ProcessPoolExecutor: leaving its block on Ctrl-C or SIGTERM terminates the
         # workers, where the executor would first simulate every video still queued.
         pool = multiprocessing.get_context("spawn").Pool(workers, initializer=_use_a_thread_lock_for_tqdm)
-        results = pool.imap_unordered(_simulate_job, args)
+        results = pool.imap_unordered(_simulate_one, args)
     try:
         for result in results:
             report.results.append(result)
