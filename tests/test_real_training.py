@@ -363,8 +363,8 @@ def test_distillation_pulls_event_features_toward_a_frozen_frames_network(split_
     from siamevent.training.trainer import PairForward
 
     forward = PairForward(SiamEventNet(config.model), teacher).train()
-    responses, distill = forward(collate_pairs([sampler.pair(0, i) for i in range(2)]))
-    assert responses.shape[0] == 2 and distill.item() > 0
+    responses, terms = forward(collate_pairs([sampler.pair(0, i) for i in range(2)]))
+    assert responses.shape[0] == 2 and list(terms) == ["distill"] and terms["distill"].item() > 0
     assert not teacher.training and all(p.grad is None for p in teacher.parameters())
     # in eval mode the teacher's BatchNorm statistics are not moved by the student's batches
     assert all(torch.equal(before[k], v) for k, v in teacher.state_dict().items())
@@ -401,10 +401,42 @@ def test_response_distillation_is_the_kl_divergence_from_the_teachers_maps(split
     sampler = PairSampler(config)
     batch = collate_pairs([sampler.pair(0, i) for i in range(2)])
     student = SiamEventNet(config.model)
-    responses, distill = PairForward(student, teacher, distill_target="response").train()(batch)
+    responses, terms = PairForward(student, teacher, distill_target="response").train()(batch)
     with torch.no_grad():
         expected = teacher(batch["template_image"], batch["search_image"])
-    torch.testing.assert_close(distill, response_distillation_loss(responses, expected))
+    assert list(terms) == ["distill"]
+    torch.testing.assert_close(terms["distill"], response_distillation_loss(responses, expected))
+
+
+def test_response_and_feature_distillation_together(split_dir, tmp_path):
+    from siamevent.training.losses import feature_distillation_loss
+    from siamevent.training.pairs import collate_pairs
+    from siamevent.training.trainer import PairForward, train
+
+    with pytest.raises(ConfigError, match="needs distill_target='response'"):
+        tiny_config(split_dir, distill_feature_weight=0.1)
+    frames_model = ModelConfig(representation="frames", exemplar_size=95, instance_size=127, width_mult=0.25)
+    torch.manual_seed(6)
+    teacher = SiamEventNet(frames_model)
+    teacher_path = save_checkpoint(tmp_path / "teacher.pt", teacher, tiny_config(split_dir).replace(model=frames_model))
+    config = tiny_config(split_dir, epochs=1, epoch_size=4, distill_from=str(teacher_path), distill_target="response",
+                         distill_feature_weight=0.1,
+                         pairs={"edge_init": False, "search_window_gt_interval": True, "max_gap_us": 10 * ROW_US,
+                                "min_events": 5})
+    batch = collate_pairs([PairSampler(config).pair(0, i) for i in range(2)])
+    student = SiamEventNet(config.model)
+    _, terms = PairForward(student, teacher, distill_target="response", feature_weight=0.1).train()(batch)
+    assert list(terms) == ["distill", "distill_features"]
+    with torch.no_grad():
+        z = student.embed_crops(batch["template"], config.model.exemplar_size, batch["template_windows"])
+        x = student.embed_crops(batch["search"], config.model.instance_size, batch["search_windows"])
+        expected = 0.5 * (feature_distillation_loss(student.template_features(z), teacher.features(batch["template_image"]))
+                          + feature_distillation_loss(student.features(x), teacher.features(batch["search_image"])))
+    torch.testing.assert_close(terms["distill_features"], expected)
+
+    train(config, tmp_path / "run", progress=False)
+    log = [json.loads(line) for line in (tmp_path / "run" / "train_log.jsonl").read_text().splitlines()]
+    assert len(log) == 2 and all(r["distill"] > 0 and r["distill_features"] > 0 for r in log)
 
 
 def test_validation_with_edge_init_then_forked_loader_workers_in_the_next_epoch(split_dir, tmp_path):

@@ -208,6 +208,9 @@ class TrainConfig(StrictConfig):
     #: ``"response"`` maps (soft targets: per cell, the KL divergence of the student's target
     #: probability from the teacher's, Hinton et al. 2015), which leave the features free
     distill_target: Literal["features", "response"] = "features"
+    #: with ``distill_target="response"``: also pull the conv5 features toward the teacher's,
+    #: with this weight (both terms at once; the log's ``distill_features``); 0 = responses only
+    distill_feature_weight: float = 0.0
     #: start from the weights of this checkpoint (fine-tuning); its model config must match
     init_weights: str | None = None
     #: with a frames template (``model.template_input="frames"``) also train its backbone;
@@ -241,6 +244,11 @@ class TrainConfig(StrictConfig):
                               "it needs source='dataset' (CLI: --data DIR)")
         if self.distill_weight < 0:
             raise ConfigError(f"TrainConfig.distill_weight={self.distill_weight} must be >= 0")
+        if not self.distill_feature_weight >= 0:
+            raise ConfigError(f"TrainConfig.distill_feature_weight={self.distill_feature_weight} must be >= 0")
+        if self.distill_feature_weight and self.distill_target != "response":
+            raise ConfigError("TrainConfig.distill_feature_weight adds the feature term to response "
+                              "distillation; it needs distill_target='response'")
         if not self.label_sigma >= 0:
             raise ConfigError(f"TrainConfig.label_sigma={self.label_sigma} must be >= 0")
         if self.init_weights and self.init_backbone:

@@ -64,14 +64,17 @@ class PairForward(nn.Module):
     """Embedding + Siamese forward in one module, so DDP sees every parameter used.
 
     With a ``teacher`` (a frozen frames network, for distillation) it returns the
-    responses and the distillation loss of the pair's frame crops (``train.distill_target``).
+    responses and the distillation terms of the pair's frame crops by their log names:
+    ``"distill"`` (``train.distill_target``) and, with a ``feature_weight``, ``"distill_features"``.
     """
 
-    def __init__(self, net, teacher=None, train_template_backbone: bool = False, distill_target: str = "features"):
+    def __init__(self, net, teacher=None, train_template_backbone: bool = False, distill_target: str = "features",
+                 feature_weight: float = 0.0):
         super().__init__()
         self.net = net
         self.teacher = teacher
         self.distill_target = distill_target
+        self.feature_weight = feature_weight
         if teacher is not None:
             teacher.requires_grad_(False)
         self.frozen_template = net.template_backbone is not None and not train_template_backbone
@@ -108,12 +111,18 @@ class PairForward(nn.Module):
             teacher_z = self.teacher.features(_mirrored(batch["template_image"].to(device), flips))
             teacher_x = self.teacher.features(_mirrored(batch["search_image"].to(device), flips))
         responses = net.correlate(zf, xf)
-        if self.distill_target == "response":
-            with torch.no_grad():
-                teacher_responses = self.teacher.correlate(teacher_z, teacher_x)
-            return responses, response_distillation_loss(responses, teacher_responses)
-        distill = 0.5 * (feature_distillation_loss(zf, teacher_z) + feature_distillation_loss(xf, teacher_x))
-        return responses, distill
+
+        def features_term() -> torch.Tensor:
+            return 0.5 * (feature_distillation_loss(zf, teacher_z) + feature_distillation_loss(xf, teacher_x))
+
+        if self.distill_target == "features":
+            return responses, {"distill": features_term()}
+        with torch.no_grad():
+            teacher_responses = self.teacher.correlate(teacher_z, teacher_x)
+        terms = {"distill": response_distillation_loss(responses, teacher_responses)}
+        if self.feature_weight:
+            terms["distill_features"] = features_term()
+        return responses, terms
 
 
 def _freeze(net: nn.Module, names: tuple[str, ...]) -> None:
@@ -365,7 +374,8 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
         barrier(context)
 
         model: nn.Module = PairForward(net, load_teacher(config, context.device), train_cfg.train_template_backbone,
-                                       train_cfg.distill_target)
+                                       train_cfg.distill_target, train_cfg.distill_feature_weight)
+        distill_weights = {"distill": train_cfg.distill_weight, "distill_features": train_cfg.distill_feature_weight}
         if context.enabled:
             model = nn.parallel.DistributedDataParallel(
                 model, device_ids=[context.device.index] if context.device.type == "cuda" else None
@@ -429,14 +439,14 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
                 )
                 for step_in_epoch, batch in enumerate(_watched(loader, out_dir), start=first):
                     output = model(batch)
-                    distill = None
+                    distill_terms = {}
                     if isinstance(output, tuple):
-                        output, distill = output
+                        output, distill_terms = output
                     logistic = balanced_logistic_loss(output, train_cfg.label_radius, batch.get("negatives"),
                                                       train_cfg.label_sigma)
-                    loss = logistic if distill is None else logistic + train_cfg.distill_weight * distill
+                    loss = logistic + sum(distill_weights[name] * term for name, term in distill_terms.items())
                     # The log's "loss" is the logistic loss alone, comparable across runs with and
-                    # without distillation (whose term is logged as "distill").
+                    # without distillation (whose terms are logged as "distill" and "distill_features").
                     loss_value = mean_across_processes(float(logistic.detach()), context)
                     total_value = mean_across_processes(float(loss.detach()), context)
                     if not (math.isfinite(loss_value) and math.isfinite(total_value)):
@@ -455,8 +465,8 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
                         "epoch": epoch, "step": global_step, "loss": loss_value, "lr": lr,
                         "time": round(elapsed_before + time.perf_counter() - run_start, 3),
                     }
-                    if distill is not None:
-                        record["distill"] = mean_across_processes(float(distill.detach()), context)
+                    for name, term in distill_terms.items():
+                        record[name] = mean_across_processes(float(term.detach()), context)
                     last_step = epoch == train_cfg.epochs - 1 and step_in_epoch + 1 == steps
                     if global_step % train_cfg.val_every_steps == 0 or last_step:
                         validate(record)
