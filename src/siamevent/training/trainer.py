@@ -426,17 +426,23 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
             bar.write(f"step {record['step']}: val success {result.success:.3f} "
                       f"(best {best_val:.3f} at step {best_step}; {result.seconds:.0f} s)")
 
+        # One loader for the whole run, its workers kept from epoch to epoch: a worker holds the
+        # sequences, decoded frames and edge initialisations it has read, and a new worker per
+        # epoch read them all again (the first few hundred steps of every epoch ran at about
+        # half speed). The sampler is told each epoch's batches before the loader is iterated.
+        batches = EpochBatches(start_epoch, steps, train_cfg.batch_size, context, start_step)
+        loader = torch.utils.data.DataLoader(
+            dataset, batch_sampler=batches, collate_fn=collate_pairs, num_workers=train_cfg.num_workers,
+            timeout=LOADER_TIMEOUT_S if train_cfg.num_workers else 0,
+            persistent_workers=train_cfg.num_workers > 0,
+        )
         try:
             for epoch in range(start_epoch, train_cfg.epochs):
                 lr = train_cfg.learning_rate(epoch)
                 for group in optimizer.param_groups:
                     group["lr"] = lr
                 first = start_step if epoch == start_epoch else 0
-                loader = torch.utils.data.DataLoader(
-                    dataset, batch_sampler=EpochBatches(epoch, steps, train_cfg.batch_size, context, first),
-                    collate_fn=collate_pairs, num_workers=train_cfg.num_workers,
-                    timeout=LOADER_TIMEOUT_S if train_cfg.num_workers else 0,
-                )
+                batches.epoch, batches.start_step = epoch, first
                 for step_in_epoch, batch in enumerate(_watched(loader, out_dir), start=first):
                     output = model(batch)
                     distill_terms = {}
@@ -484,6 +490,8 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
                         checkpoint(epoch, step_in_epoch + 1)
                 checkpoint(epoch + 1, 0)
         finally:
+            # The persistent workers end with the last reference to their loader.
+            del loader
             bar.close()
             if log is not None:
                 log.close()
