@@ -475,3 +475,43 @@ def test_sigterm_stops_training_with_its_loader_workers(dataset_dir, tmp_path):
         time.sleep(0.1)
     assert not any(is_running(pid) for pid in workers), "a data-loader worker outlived the run"
     assert (out / "last.pt").exists() and not (out / "model.pt").exists()
+
+
+@pytest.mark.skipif(not HAS_PROC, reason="finds the loader worker through /proc")
+def test_a_killed_loader_worker_ends_training_with_one_line_and_the_checkpoint_resumes(dataset_dir, tmp_path):
+    import signal
+    import time
+
+    # The kernel's out-of-memory killer sends SIGKILL to the largest process, which is the
+    # loader worker (it holds the split's events and frames). torch raises its error from a
+    # signal handler wherever the trainer is, once inside an events.h5 reader, which called the
+    # file corrupt.
+    config = tiny_config(dataset_dir, epochs=1000, num_workers=1, checkpoint_every_steps=1)
+    config.save(tmp_path / "tiny.json")
+    out = tmp_path / "run"
+    command = [sys.executable, "-m", "siamevent.cli", "train", "--config", str(tmp_path / "tiny.json"),
+               "--out", str(out), "--no-progress"]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env={**os.environ, "OMP_NUM_THREADS": "1"})
+    try:
+        deadline = time.monotonic() + 180
+        while not ((out / "train_log.jsonl").exists() and len(_log(out)) >= 3 and children(process.pid)):
+            assert process.poll() is None, process.stderr.read()[-3000:]
+            assert time.monotonic() < deadline, "the run logged no steps in 180 s"
+            time.sleep(0.2)
+        for worker in children(process.pid):
+            os.kill(worker, signal.SIGKILL)
+        _, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode != 0 and "Traceback" not in err
+    line = err.strip().splitlines()[-1]
+    assert line.startswith("siamevent train: error: ") and "data-loader worker died" in line
+    assert "killed by signal" in line and "--resume" in line and "corrupt" not in line
+
+    epochs = _log(out)[-1]["epoch"] + 2  # the recovery the line names, run to an end soon after
+    finished = subprocess.run([*command, "--resume", "--set", f"train.epochs={epochs}"], capture_output=True,
+                              text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert finished.returncode == 0, finished.stderr[-3000:]
+    assert [r["step"] for r in _log(out)] == list(range(1, 4 * epochs + 1)) and (out / "model.pt").exists()

@@ -228,6 +228,23 @@ def _load_initial_weights(net: nn.Module, config: ExperimentConfig, path: str) -
 LOADER_TIMEOUT_S = 900.0
 
 
+def _dead_loader_worker(exc: BaseException) -> str | None:
+    """torch's message when a data-loader worker died, if that is what ``exc`` or its causes are.
+
+    torch raises it from its SIGCHLD handler in whatever the training process runs at that moment,
+    so a reader's error wrapper (e.g. around an ``events.h5`` read) may carry it as its cause.
+    """
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        text = str(exc)
+        if isinstance(exc, RuntimeError) and "DataLoader worker" in text and (
+                "killed by signal" in text or "exited unexpectedly" in text):
+            return " ".join(text.split())
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
 def _watched(loader, out_dir: Path):
     """The loader's batches; a worker that hangs past ``LOADER_TIMEOUT_S`` ends the run with a clear error."""
     iterator = iter(loader)
@@ -489,6 +506,16 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
                     if global_step % train_cfg.checkpoint_every_steps == 0 and step_in_epoch + 1 < steps:
                         checkpoint(epoch, step_in_epoch + 1)
                 checkpoint(epoch + 1, 0)
+        except Exception as exc:
+            death = _dead_loader_worker(exc)
+            if death is None:
+                raise
+            raise TrainingError(
+                f"{out_dir}: the data-loader worker died ({death.rstrip('. ')}); a worker killed by signal 9 "
+                "was most often stopped by the kernel's out-of-memory killer (each worker holds the split's "
+                f"events and frames: run fewer jobs beside it). {RESUME_FILE} keeps the last checkpoint: "
+                "rerun the same command with --resume"
+            ) from None
         finally:
             # The persistent workers end with the last reference to their loader.
             del loader
