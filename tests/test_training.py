@@ -464,12 +464,16 @@ def test_sigterm_stops_training_with_its_loader_workers(dataset_dir, tmp_path):
             time.sleep(0.2)
         workers = children(process.pid)
         process.send_signal(signal.SIGTERM)
+        # `pkill -f` signals the workers too, as their command line is the trainer's
+        for worker in workers:
+            os.kill(worker, signal.SIGTERM)
         _, err = process.communicate(timeout=60)
     finally:
         if process.poll() is None:
             process.kill()
     assert process.returncode == 128 + signal.SIGTERM
-    assert err.strip().splitlines()[-1] == "siamevent train: terminated" and "Traceback" not in err
+    assert err.strip().splitlines()[-1] == "siamevent train: terminated"
+    assert "Traceback" not in err and "Exception ignored" not in err, err
     deadline = time.monotonic() + 10
     while any(is_running(pid) for pid in workers) and time.monotonic() < deadline:
         time.sleep(0.1)

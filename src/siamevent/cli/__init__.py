@@ -158,6 +158,7 @@ def sigterm_as_interrupt():
         yield  # signal handlers can only be set from the main thread (main() called by a library)
         return
     owner = os.getpid()
+    child_handler = []
 
     def handle(signum, frame):
         if os.getpid() != owner:
@@ -165,6 +166,11 @@ def sigterm_as_interrupt():
             signal.signal(signum, signal.SIG_DFL)
             os.kill(os.getpid(), signum)
             return
+        # The workers end with the run, some by this same signal (`pkill -f` matches them too);
+        # torch's SIGCHLD handler would report each death as an error while the loader shuts
+        # down ("Exception ignored ... DataLoader worker is killed by signal: Terminated").
+        if not child_handler:
+            child_handler.append(signal.signal(signal.SIGCHLD, signal.SIG_DFL))
         raise Terminated()
 
     previous = signal.signal(signal.SIGTERM, handle)
@@ -172,6 +178,8 @@ def sigterm_as_interrupt():
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if child_handler:
+            signal.signal(signal.SIGCHLD, child_handler[0])
 
 
 def main(argv: list[str] | None = None) -> int:
