@@ -24,7 +24,9 @@ import torch
 
 from siamevent.threads import prefer_workqueue_threads
 from siamevent.training.config import preset
+from siamevent.training.distributed import DistributedContext
 from siamevent.training.pairs import PairDataset, collate_pairs
+from siamevent.training.trainer import EpochBatches
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 #: the shipped fast run's pair settings (src/siamevent/weights/fast/COMMAND.txt)
@@ -36,22 +38,8 @@ RECIPE = [
 ]
 
 
-class Batches(torch.utils.data.Sampler):
-    """Batch ``s`` of the epoch set last: pairs ``(epoch, s * batch + j)``, as ``train()`` draws them."""
-
-    def __init__(self, steps: int, batch: int):
-        self.epoch, self.steps, self.batch = 0, steps, batch
-
-    def __iter__(self):
-        for step in range(self.steps):
-            yield [(self.epoch, step * self.batch + j) for j in range(self.batch)]
-
-    def __len__(self) -> int:
-        return self.steps
-
-
 def epoch_seconds(dataset: PairDataset, epochs: int, steps: int, keep_worker: bool) -> list[float]:
-    batches = Batches(steps, 8)
+    batches = EpochBatches(0, steps, 8, DistributedContext(rank=0, world_size=1, local_rank=0, device=torch.device("cpu")))
     loader = torch.utils.data.DataLoader(dataset, batch_sampler=batches, collate_fn=collate_pairs, num_workers=1,
                                          persistent_workers=keep_worker)
     seconds = []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -441,6 +442,29 @@ def test_torchrun_two_processes_with_gloo(dataset_dir, tmp_path):
     load_model(out / "model.pt")
 
 
+@contextlib.contextmanager
+def _background_run(config: ExperimentConfig, tmp_path: Path):
+    """``siamevent train`` of ``config`` in a subprocess, yielded once it has logged 3 steps and has its
+    loader worker: ``(process, out_dir, command)``; killed on the way out if it still runs."""
+    import time
+
+    config.save(tmp_path / "tiny.json")
+    out = tmp_path / "run"
+    command = [sys.executable, "-m", "siamevent.cli", "train", "--config", str(tmp_path / "tiny.json"),
+               "--out", str(out), "--no-progress"]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env={**os.environ, "OMP_NUM_THREADS": "1"})
+    try:
+        deadline = time.monotonic() + 180
+        while not ((out / "train_log.jsonl").exists() and len(_log(out)) >= 3 and children(process.pid)):
+            assert process.poll() is None, process.stderr.read()[-3000:]
+            assert time.monotonic() < deadline, "the run logged no steps in 180 s"
+            time.sleep(0.2)
+        yield process, out, command
+    finally:
+        if process.poll() is None:
+            process.kill()
+
 
 @pytest.mark.skipif(not HAS_PROC, reason="needs Linux /proc to find the worker processes")
 def test_sigterm_stops_training_with_its_loader_workers(dataset_dir, tmp_path):
@@ -449,28 +473,13 @@ def test_sigterm_stops_training_with_its_loader_workers(dataset_dir, tmp_path):
 
     # `kill PID` on a nohup'd run: before, the trainer died at once and its data-loader worker
     # lived on as an orphan, still holding its copy of the training events.
-    config = tiny_config(dataset_dir, epochs=1000, num_workers=1)
-    config.save(tmp_path / "tiny.json")
-    out = tmp_path / "run"
-    process = subprocess.Popen(
-        [sys.executable, "-m", "siamevent.cli", "train", "--config", str(tmp_path / "tiny.json"), "--out", str(out),
-         "--no-progress"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
-    try:
-        deadline = time.monotonic() + 180
-        while not ((out / "train_log.jsonl").exists() and len(_log(out)) >= 3 and children(process.pid)):
-            assert process.poll() is None, process.stderr.read()[-3000:]
-            assert time.monotonic() < deadline, "the run logged no steps in 180 s"
-            time.sleep(0.2)
+    with _background_run(tiny_config(dataset_dir, epochs=1000, num_workers=1), tmp_path) as (process, out, _):
         workers = children(process.pid)
         process.send_signal(signal.SIGTERM)
         # `pkill -f` signals the workers too, as their command line is the trainer's
         for worker in workers:
             os.kill(worker, signal.SIGTERM)
         _, err = process.communicate(timeout=60)
-    finally:
-        if process.poll() is None:
-            process.kill()
     assert process.returncode == 128 + signal.SIGTERM
     assert err.strip().splitlines()[-1] == "siamevent train: terminated"
     assert "Traceback" not in err and "Exception ignored" not in err, err
@@ -484,31 +493,16 @@ def test_sigterm_stops_training_with_its_loader_workers(dataset_dir, tmp_path):
 @pytest.mark.skipif(not HAS_PROC, reason="finds the loader worker through /proc")
 def test_a_killed_loader_worker_ends_training_with_one_line_and_the_checkpoint_resumes(dataset_dir, tmp_path):
     import signal
-    import time
 
     # The kernel's out-of-memory killer sends SIGKILL to the largest process, which is the
     # loader worker (it holds the split's events and frames). torch raises its error from a
     # signal handler wherever the trainer is, once inside an events.h5 reader, which called the
     # file corrupt.
     config = tiny_config(dataset_dir, epochs=1000, num_workers=1, checkpoint_every_steps=1)
-    config.save(tmp_path / "tiny.json")
-    out = tmp_path / "run"
-    command = [sys.executable, "-m", "siamevent.cli", "train", "--config", str(tmp_path / "tiny.json"),
-               "--out", str(out), "--no-progress"]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               env={**os.environ, "OMP_NUM_THREADS": "1"})
-    try:
-        deadline = time.monotonic() + 180
-        while not ((out / "train_log.jsonl").exists() and len(_log(out)) >= 3 and children(process.pid)):
-            assert process.poll() is None, process.stderr.read()[-3000:]
-            assert time.monotonic() < deadline, "the run logged no steps in 180 s"
-            time.sleep(0.2)
+    with _background_run(config, tmp_path) as (process, out, command):
         for worker in children(process.pid):
             os.kill(worker, signal.SIGKILL)
         _, err = process.communicate(timeout=60)
-    finally:
-        if process.poll() is None:
-            process.kill()
     assert process.returncode != 0 and "Traceback" not in err
     line = err.strip().splitlines()[-1]
     assert line.startswith("siamevent train: error: ") and "data-loader worker died" in line
