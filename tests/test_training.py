@@ -475,10 +475,17 @@ def test_sigterm_stops_training_with_its_loader_workers(dataset_dir, tmp_path):
     # lived on as an orphan, still holding its copy of the training events.
     with _background_run(tiny_config(dataset_dir, epochs=1000, num_workers=1), tmp_path) as (process, out, _):
         workers = children(process.pid)
-        process.send_signal(signal.SIGTERM)
-        # `pkill -f` signals the workers too, as their command line is the trainer's
+        # `pkill -f` signals the workers too, as their command line is the trainer's. The trainer is
+        # held stopped until its worker has died, so that the worker's SIGCHLD is pending with the
+        # SIGTERM when it runs again: the race that printed "Signal 17 ignored due to race condition".
+        process.send_signal(signal.SIGSTOP)
         for worker in workers:
             os.kill(worker, signal.SIGTERM)
+        deadline = time.monotonic() + 10
+        while any(is_running(pid) for pid in workers) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        process.send_signal(signal.SIGTERM)
+        process.send_signal(signal.SIGCONT)
         _, err = process.communicate(timeout=60)
     assert process.returncode == 128 + signal.SIGTERM
     assert err.strip().splitlines()[-1] == "siamevent train: terminated"

@@ -152,6 +152,10 @@ class Terminated(KeyboardInterrupt):
     as orphans (each holding a copy of the training events), and partial outputs are removed."""
 
 
+def _ignore_signal(signum, frame):
+    pass
+
+
 @contextlib.contextmanager
 def sigterm_as_interrupt():
     if threading.current_thread() is not threading.main_thread():
@@ -169,8 +173,11 @@ def sigterm_as_interrupt():
         # The workers end with the run, some by this same signal (`pkill -f` matches them too);
         # torch's SIGCHLD handler would report each death as an error while the loader shuts
         # down ("Exception ignored ... DataLoader worker is killed by signal: Terminated").
+        # A Python no-op, not SIG_DFL: a SIGCHLD that arrived with this SIGTERM is still pending
+        # for Python, which reports a pending signal whose handler became SIG_DFL as
+        # "OSError: Signal 17 ignored due to race condition", with a traceback.
         if not child_handler:
-            child_handler.append(signal.signal(signal.SIGCHLD, signal.SIG_DFL))
+            child_handler.append(signal.signal(signal.SIGCHLD, _ignore_signal))
         raise Terminated()
 
     previous = signal.signal(signal.SIGTERM, handle)
