@@ -29,3 +29,13 @@ def is_running(pid: int) -> bool:
         return _stat_fields(pid)[0] != "Z"
     except OSError:
         return False
+
+
+def wait_until_ended(pids: list[int], timeout: float, poll: float = 0.05) -> list[int]:
+    """Wait up to ``timeout`` seconds for every process of ``pids`` to exit; those still running."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while (running := [pid for pid in pids if is_running(pid)]) and time.monotonic() < deadline:
+        time.sleep(poll)
+    return running

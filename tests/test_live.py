@@ -33,7 +33,7 @@ from siamevent.models import SiamEventNet
 from siamevent.tracking.render import timestamps_every
 from siamevent.training.checkpoint import save_checkpoint
 from siamevent.training.config import ExperimentConfig
-from processes import is_running
+from processes import wait_until_ended
 from test_tracker import SMALL_MODEL, make_tracker, moving_square
 
 try:
@@ -533,10 +533,7 @@ def test_the_child_reader_exits_when_its_parent_is_killed(shared_data):
         time.sleep(1.0)
         parent.kill()
         parent.wait(timeout=10)
-        deadline = time.monotonic() + 15
-        while is_running(child) and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert not is_running(child), f"the reader process {child} is still running"
+        assert not wait_until_ended([child], timeout=15), f"the reader process {child} is still running"
     finally:
         parent.kill()
         replay.stop()

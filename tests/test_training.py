@@ -23,7 +23,7 @@ from siamevent.training.losses import balanced_logistic_loss, balanced_weights, 
 from siamevent.geometry import pixels_in_region
 from siamevent.training.pairs import GeneratorSource, PairSampler, TrainingPair, collate_pairs
 
-from processes import HAS_PROC, children, is_running
+from processes import HAS_PROC, children, wait_until_ended
 
 WIDTH, HEIGHT, ROWS, ROW_US = 96, 72, 16, 20_000
 
@@ -469,7 +469,6 @@ def _background_run(config: ExperimentConfig, tmp_path: Path):
 @pytest.mark.skipif(not HAS_PROC, reason="needs Linux /proc to find the worker processes")
 def test_sigterm_stops_training_with_its_loader_workers(dataset_dir, tmp_path):
     import signal
-    import time
 
     # `kill PID` on a nohup'd run: before, the trainer died at once and its data-loader worker
     # lived on as an orphan, still holding its copy of the training events.
@@ -481,19 +480,14 @@ def test_sigterm_stops_training_with_its_loader_workers(dataset_dir, tmp_path):
         process.send_signal(signal.SIGSTOP)
         for worker in workers:
             os.kill(worker, signal.SIGTERM)
-        deadline = time.monotonic() + 10
-        while any(is_running(pid) for pid in workers) and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_until_ended(workers, timeout=10)
         process.send_signal(signal.SIGTERM)
         process.send_signal(signal.SIGCONT)
         _, err = process.communicate(timeout=60)
     assert process.returncode == 128 + signal.SIGTERM
     assert err.strip().splitlines()[-1] == "siamevent train: terminated"
     assert "Traceback" not in err and "Exception ignored" not in err, err
-    deadline = time.monotonic() + 10
-    while any(is_running(pid) for pid in workers) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not any(is_running(pid) for pid in workers), "a data-loader worker outlived the run"
+    assert not wait_until_ended(workers, timeout=10), "a data-loader worker outlived the run"
     assert (out / "last.pt").exists() and not (out / "model.pt").exists()
 
 
