@@ -7,6 +7,7 @@ import struct
 import numpy as np
 import pytest
 
+from siamevent.cli import main
 from siamevent.errors import EventFormatError, EventValidationError, SiamEventError
 from siamevent.events.container import EventStream
 from siamevent.events.formats.common import TruncatedFileWarning
@@ -110,6 +111,18 @@ def test_corrupt_evt_payload(tmp_path):
     rng = np.random.default_rng(0)
     (tmp_path / "noise.raw").write_bytes(b"% evt 3.0\n% end\n" + rng.bytes(4_000))
     raises_naming(tmp_path / "noise.raw", EventFormatError, "expelliarmus")
+
+
+@pytest.mark.parametrize("name,magic", [("zeros.aedat4", b"#!AER-DAT4.0\r\n"), ("zeros.es", b"Event Stream")])
+def test_rust_decoder_panic_is_one_line(tmp_path, capfd, name, magic):
+    # aedat and faery are Rust: on this input aedat panics (pyo3's PanicException is a
+    # BaseException, which `except Exception` misses) and prints a backtrace to fd 2
+    path = tmp_path / name
+    path.write_bytes(magic + b"\x00" * 50)
+    assert main(["info", str(path)]) == 1
+    err = capfd.readouterr().err.strip()
+    assert err.startswith(f"siamevent info: error: {path}: ") and "could not decode" in err
+    assert "\n" not in err and "panicked" not in err and "Traceback" not in err
 
 
 def test_raw_without_encoding_header(tmp_path):

@@ -17,6 +17,7 @@ from siamevent.events.container import EventStream
 from siamevent.events.formats.common import (
     LibraryMessageWarning,
     import_optional,
+    is_decoder_failure,
     native_output,
     library_errors,
     rechunk,
@@ -31,7 +32,7 @@ MAGIC = b"#!AER-DAT4.0"
 def _open(path):
     require_magic(path, MAGIC, "AEDAT 4")
     aedat = import_optional("aedat", "aedat", path, "AEDAT 4")
-    with library_errors(path, "aedat"):
+    with library_errors(path, "aedat"), native_output():  # a panic prints its own backtrace to fd 2
         decoder = aedat.Decoder(str(path))
         streams = decoder.id_to_stream()
     event_ids = sorted(sid for sid, info in streams.items() if info.get("type") == "events")
@@ -50,7 +51,9 @@ def _event_packets(path, decoder, stream_id) -> Iterator:
                 packet = next(packets)
         except StopIteration:
             return
-        except Exception as exc:  # the decoder fails on a packet cut short
+        except BaseException as exc:  # the decoder fails (or panics) on a packet cut short
+            if not is_decoder_failure(exc):
+                raise
             said = f"; it printed: {printed.one_line}" if printed.one_line else ""
             warn_truncated(path, f"aedat stopped at a damaged packet ({str(exc)[:200]}{said})")
             return

@@ -135,14 +135,26 @@ def library_errors(path, library: str) -> Iterator[None]:
         yield
     except SiamEventError:
         raise
-    except (MemoryError, KeyboardInterrupt):
-        raise
-    except Exception as exc:  # decoders raise RuntimeError, TypeError, OSError, ValueError...
+    except BaseException as exc:  # decoders raise RuntimeError, TypeError, OSError, ValueError, panics...
+        if not is_decoder_failure(exc):
+            raise
         raise EventFormatError(
             path,
             f"{library} could not decode the file ({type(exc).__name__}: {short_reason(exc)}); "
             "it is corrupt or not this format",
         ) from exc
+
+
+def is_decoder_failure(exc: BaseException) -> bool:
+    """Whether ``exc`` is a decoder failing on the file, not the user or the machine stopping us.
+
+    The Rust decoders (aedat, faery) raise a panic as ``pyo3_runtime.PanicException``, which
+    derives from BaseException so that ``except Exception`` does not hide it; on a damaged
+    file it is still the file's fault.
+    """
+    if isinstance(exc, (MemoryError, KeyboardInterrupt, SystemExit, GeneratorExit)):
+        return False
+    return isinstance(exc, Exception) or type(exc).__name__ == "PanicException"
 
 
 def short_reason(exc: BaseException, limit: int = 200) -> str:

@@ -66,7 +66,7 @@ def ends_inside_a_record(path) -> bool:
 def _open(path, width, height):
     require_magic(path, MAGIC, "Event Stream")
     faery = import_optional("faery", "faery", path, "Event Stream")
-    with library_errors(path, "faery"):
+    with library_errors(path, "faery"), native_output():  # a panic prints its own backtrace to fd 2
         decoder = faery.events_stream_from_file(path, file_type="es")
         file_width, file_height = decoder.dimensions()
     if ends_inside_a_record(path):
