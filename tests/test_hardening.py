@@ -379,6 +379,24 @@ def test_init_box_wholly_outside_the_sensor_is_refused_and_negative_corner_accep
     assert len(read_boxes(tmp_path / "b.txt")) == 5
 
 
+@pytest.mark.parametrize("first_row,match", [
+    ("500,30,16,16", "the first GT row (the init box) 500,30,16,16 lies wholly outside the"),
+    ("20,28,0,0", "the first GT row (the init box) needs a positive width and height, got w=0, h=0"),
+])
+def test_a_sequence_whose_init_box_misses_the_sensor_is_refused(tmp_path, capsys, first_row, match):
+    # a sequence's own GT row, not only --init: before, it tracked from a box off the sensor, success 0
+    from test_evaluate_cli import make_dataset
+
+    sequence = make_dataset(tmp_path / "data", names=("alpha",)) / "alpha"
+    gt_file = sequence / "groundtruth_rect.txt"
+    rows = gt_file.read_text().splitlines()
+    gt_file.write_text("\n".join([first_row, *rows[1:]]) + "\n")
+    assert main(["track", str(sequence), "--out", str(tmp_path / "b.txt"), "--threads", "1"]) == 1
+    line = one_error_line(capsys, "track")
+    assert str(gt_file) in line and match in line
+    assert not (tmp_path / "b.txt").exists()
+
+
 @pytest.mark.parametrize("every_ms", ["nan", "inf", "-5"])
 def test_render_and_track_refuse_bad_every_ms_in_one_line(tmp_path, capsys, every_ms):
     write_events(small_stream(), tmp_path / "e.h5")

@@ -157,10 +157,16 @@ def density_cut(x: np.ndarray, y: np.ndarray, cx: float, cy: float, rw: float, r
     return start if found > limit else 0
 
 
+def misses_sensor(box, width: int, height: int) -> bool:
+    """Whether ``box`` lies wholly outside a ``width x height`` sensor (a sensor of unknown size: never)."""
+    x, y, w, h = box
+    return width > 0 and height > 0 and (x >= width or y >= height or x + w <= 0 or y + h <= 0)
+
+
 def check_init_box(box, width: int, height: int) -> None:
     """An init box must overlap the sensor; the part outside it is clamped by the tracker."""
     x, y, w, h = check_box(box, "--init box")
-    if width > 0 and height > 0 and (x >= width or y >= height or x + w <= 0 or y + h <= 0):
+    if misses_sensor((x, y, w, h), width, height):
         raise TrackingError(
             f"--init {x:g},{y:g},{w:g},{h:g} lies wholly outside the {width}x{height} sensor; "
             "give a box that overlaps it (x,y is the top-left corner, 0-based; a part outside is clamped)"

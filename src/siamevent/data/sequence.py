@@ -174,9 +174,22 @@ class Sequence:
 
     @property
     def init_box(self) -> np.ndarray:
+        from siamevent.geometry import misses_sensor
+
         box = self.groundtruth[0]
         if not np.all(np.isfinite(box)):
             raise SequenceError(f"{self.path / GT_FILE}: the first GT row (the init box) is NaN")
+        x, y, w, h = (float(v) for v in box)
+        if w <= 0 or h <= 0:
+            raise SequenceError(
+                f"{self.path / GT_FILE}: the first GT row (the init box) needs a positive width and height, "
+                f"got w={w:g}, h={h:g}"
+            )
+        if misses_sensor(box, self.width, self.height):
+            raise SequenceError(
+                f"{self.path / GT_FILE}: the first GT row (the init box) {x:g},{y:g},{w:g},{h:g} lies wholly "
+                f"outside the {self.width}x{self.height} sensor; x,y is the top-left corner, 0-based"
+            )
         return box
 
     @property
