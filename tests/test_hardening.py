@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import stat
 import struct
 import subprocess
 import sys
@@ -424,3 +425,48 @@ def test_stale_atomic_temporaries_are_removed_and_nothing_else(tmp_path):
         (tmp_path / name).write_text("mine")
     assert [p.name for p in remove_stale_temporaries(tmp_path)] == [kept_name]
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(user_files)
+
+
+# ------------------------------------------------ outputs that are not files
+def test_boxes_to_a_fifo_are_written_into_it_not_renamed_over_it(tmp_path, capsys):
+    # --out /dev/null or /dev/stdout: before, the finished file was renamed over the device
+    # node (as root, /dev/full became a regular file)
+    import threading
+
+    write_events(small_stream(), tmp_path / "e.h5")
+    fifo = tmp_path / "boxes.fifo"
+    os.mkfifo(fifo)
+    received = []
+    reader = threading.Thread(target=lambda: received.append(fifo.read_text()), daemon=True)
+    reader.start()
+    rc = main(["track", str(tmp_path / "e.h5"), "--init", "4,4,12,12", "--every-ms", "10",
+               "--out", str(fifo), "--threads", "1"])
+    assert rc == 0
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode), "the FIFO was replaced by a file"
+    reader.join(timeout=60)
+    assert not reader.is_alive()
+    assert [row.split(",")[:2] for row in received[0].splitlines()][0] == ["4.00", "4.00"]
+    assert len(received[0].splitlines()) == 5
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["boxes.fifo", "e.h5"]
+
+
+def test_a_full_disk_is_one_line_naming_the_output_and_keeps_the_old_file(tmp_path, capsys, monkeypatch):
+    import errno
+    import pathlib
+
+    write_events(small_stream(), tmp_path / "e.h5")
+    out = tmp_path / "b.txt"
+    out.write_text("the user's earlier boxes\n")
+
+    def disk_full(self, *args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(pathlib.Path, "write_text", disk_full)
+    rc = main(["track", str(tmp_path / "e.h5"), "--init", "4,4,12,12", "--every-ms", "10",
+               "--out", str(out), "--threads", "1"])
+    monkeypatch.undo()
+    assert rc == 1
+    assert one_error_line(capsys, "track").endswith(
+        f"{out}: no space left on device while writing it; what was there is left as it was")
+    assert out.read_text() == "the user's earlier boxes\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.txt", "e.h5"]

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import re
+import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -14,8 +16,16 @@ from siamevent.errors import SiamEventError
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it over ``path`` only on success."""
+    """Yield a temporary path beside ``path``; rename it over ``path`` only on success.
+
+    An existing device or FIFO (``--out /dev/null``, ``/dev/stdout`` into a pipe) is yielded
+    itself and written in place: renaming over it would replace the device node with a file.
+    """
     path = Path(path)
+    if is_stream_target(path):
+        with _full_disk_names(path, path):
+            yield path
+        return
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
     os.close(fd)
@@ -25,11 +35,34 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     os.umask(umask)
     os.chmod(tmp_path, 0o666 & ~umask)
     try:
-        yield tmp_path
+        with _full_disk_names(path, tmp_path):
+            yield tmp_path
         os.replace(tmp_path, path)
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+@contextlib.contextmanager
+def _full_disk_names(path: Path, written: Path) -> Iterator[None]:
+    # A full disk raises ENOSPC with no file name (or the temporary's): name the output instead.
+    try:
+        yield
+    except OSError as exc:
+        if exc.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG) or exc.filename not in (None, str(written)):
+            raise
+        raise OutputPathError(
+            f"{path}: {(exc.strerror or str(exc)).lower()} while writing it; what was there is left as it was"
+        ) from exc
+
+
+def is_stream_target(path: str | os.PathLike) -> bool:
+    """Whether ``path`` (through symlinks) is a character device or a FIFO, not a file to replace."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return stat.S_ISCHR(mode) or stat.S_ISFIFO(mode)
 
 
 #: the names :func:`atomic_path` gives its temporaries: ``.NAME.XXXXXXXX.tmp[.SUFFIX]``
