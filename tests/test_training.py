@@ -292,8 +292,12 @@ def test_corrupt_and_truncated_checkpoints_raise(saved_checkpoint, tmp_path):
     path, _, _ = saved_checkpoint
     garbage = tmp_path / "garbage.pt"
     garbage.write_bytes(b"not a checkpoint at all")
-    with pytest.raises(CheckpointError, match="cannot read checkpoint"):
+    with pytest.raises(CheckpointError, match=r"not a PyTorch checkpoint \(it starts with b'not '"):
         load_model(garbage)
+    pickled_object = tmp_path / "object.pt"
+    torch.save({"format": "siamevent-checkpoint", "object": SystemError("not a tensor")}, pickled_object)
+    with pytest.raises(CheckpointError, match="holds Python objects besides tensors, which a weights-only load"):
+        load_model(pickled_object)
     truncated = tmp_path / "truncated.pt"
     truncated.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
     with pytest.raises(CheckpointError, match="truncated"):

@@ -23,6 +23,7 @@ from siamevent.models.config import ModelConfig
 
 FORMAT = "siamevent-checkpoint"
 VERSION = 1
+ZIP_MAGIC = b"PK\x03\x04"
 _SHOWN = 8
 
 
@@ -42,10 +43,19 @@ def read_payload(path: str | os.PathLike, map_location: str | torch.device = "cp
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint file not found")
+    with open(path, "rb") as handle:
+        start = handle.read(4)
+    if start != ZIP_MAGIC:
+        # torch.save writes a zip archive; torch.load's own error for anything else is
+        # a paragraph about weights_only that says nothing of the file
+        shown = f"it starts with {start!r}" if start else "it is empty"
+        raise CheckpointError(f"{path}: not a PyTorch checkpoint ({shown}; torch.save writes a zip archive)")
     try:
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile) as exc:
         first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if first_line.startswith("Weights only load failed"):
+            first_line = "it holds Python objects besides tensors, which a weights-only load refuses"
         raise CheckpointError(
             f"{path}: cannot read checkpoint (corrupt or truncated file?): {first_line}"
         ) from exc
