@@ -7,6 +7,7 @@ import pytest
 
 from siamevent.data.sequence import Sequence
 from siamevent.errors import TrackingError
+from siamevent.events.container import EventStream
 from siamevent.events.io import read_events, write_events
 from siamevent.events.streamed import ChunkedEventSource, HDF5EventSource, open_event_source
 from test_tracker import make_tracker, moving_square
@@ -79,6 +80,22 @@ def test_forward_reader_keeps_the_history_a_search_reach_needs(recording):
     tracker = make_tracker(**reach)
     with pytest.raises(TrackingError, match="only goes forward"):
         tracker.collect(tracker.track(forgetting, boxes[0], ts))
+
+
+def test_forward_reader_keeps_the_history_across_a_gap_in_the_events(recording, tmp_path):
+    # a sparse stream: the window after the first event is empty, and the next event comes much
+    # later. The reader took its history from that later event's time and forgot the first one,
+    # which the next search reach still needed ("a window at t=-200000 us ... only goes forward")
+    stream, boxes, ts = recording["stream"], recording["boxes"], recording["ts"]
+    late = stream.events[stream.t > ts[6]].copy()
+    sparse = EventStream(np.concatenate([stream.events[:1], late]), stream.width, stream.height)
+    write_events(sparse, tmp_path / "sparse.txt")
+    reach = {"max_search_density": 2.0, "search_reach_us": 50_000}
+    in_memory = make_tracker(**reach)
+    expected = in_memory.collect(in_memory.track(sparse, boxes[0], ts)).boxes
+    source = ChunkedEventSource(tmp_path / "sparse.txt", chunk_size=100, history_us=50_000)
+    tracker = make_tracker(**reach)
+    np.testing.assert_array_equal(tracker.collect(tracker.track(source, boxes[0], ts)).boxes, expected)
 
 
 def test_sources_match_read_events_on_real_files(shared_data):

@@ -169,5 +169,7 @@ def check_init_box(box, width: int, height: int) -> None:
     if misses_sensor((x, y, w, h), width, height):
         raise TrackingError(
             f"--init {x:g},{y:g},{w:g},{h:g} lies wholly outside the {width}x{height} sensor; "
-            "give a box that overlaps it (x,y is the top-left corner, 0-based; a part outside is clamped)"
+            "give a box that overlaps it (x,y is the top-left corner, 0-based; a part outside is clamped; "
+            "a file that states no sensor size, e.g. a text file without '# width=W height=H', "
+            "gets its largest event x,y + 1)"
         )

@@ -221,8 +221,10 @@ class ChunkedEventSource(_EventSource):
         """The first global index to keep after a request from ``start``: ``history_us`` before it."""
         if not self.history_us or not len(self._buffer) or start <= self._offset:
             return start
-        t_start = int(self._buffer["t"][min(start - self._offset, len(self._buffer) - 1)])
-        return min(start, self._offset + int(np.searchsorted(self._buffer["t"], t_start - self.history_us, "right")))
+        # The request began after the event before ``start`` (not at the event at ``start``,
+        # which a gap in a sparse stream may put far later), so keep ``history_us`` before that.
+        t_before = int(self._buffer["t"][min(start - self._offset, len(self._buffer)) - 1])
+        return min(start, self._offset + int(np.searchsorted(self._buffer["t"], t_before - self.history_us, "left")))
 
     def __len__(self) -> int:
         return self._describe()["num_events"]
