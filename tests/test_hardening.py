@@ -470,3 +470,23 @@ def test_a_full_disk_is_one_line_naming_the_output_and_keeps_the_old_file(tmp_pa
         f"{out}: no space left on device while writing it; what was there is left as it was")
     assert out.read_text() == "the user's earlier boxes\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["b.txt", "e.h5"]
+
+
+def test_track_refuses_to_write_over_its_own_input(tmp_path, capsys):
+    # before, `track e.h5 --out e.h5` replaced the recording with five lines of boxes
+    from test_evaluate_cli import make_dataset
+
+    write_events(small_stream(), tmp_path / "e.h5")
+    recording = (tmp_path / "e.h5").read_bytes()
+    (tmp_path / "link.h5").symlink_to(tmp_path / "e.h5")
+    common = ["--init", "4,4,12,12", "--every-ms", "10", "--threads", "1"]
+    for out in ("e.h5", "link.h5"):
+        assert main(["track", str(tmp_path / "e.h5"), *common, "--out", str(tmp_path / out)]) == 1
+        assert f"is the input {tmp_path / 'e.h5'}, which writing would destroy" in one_error_line(capsys, "track")
+    assert (tmp_path / "e.h5").read_bytes() == recording
+    sequence = make_dataset(tmp_path / "data", names=("alpha",)) / "alpha"
+    gt = (sequence / "groundtruth_rect.txt").read_text()
+    assert main(["track", str(sequence), "--out", str(sequence / "groundtruth_rect.txt"), "--threads", "1"]) == 1
+    assert "which writing would destroy" in one_error_line(capsys, "track")
+    assert (sequence / "groundtruth_rect.txt").read_text() == gt
+    assert main(["track", str(sequence), "--out", str(sequence / "boxes.txt"), "--threads", "1"]) == 0

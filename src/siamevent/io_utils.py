@@ -92,11 +92,17 @@ class OutputPathError(SiamEventError):
     """An output path cannot be written: checked before the work, not after it."""
 
 
-def check_output_file(path: str | os.PathLike, flag: str) -> Path:
-    """Fail now, naming ``flag``, if a file cannot be written at ``path`` (its folder is created)."""
+def check_output_file(path: str | os.PathLike, flag: str, inputs=()) -> Path:
+    """Fail now, naming ``flag``, if a file cannot be written at ``path`` (its folder is created),
+    or if it is one of the ``inputs`` the command reads (through links too)."""
     path = Path(path)
     if path.is_dir():
         raise OutputPathError(f"{flag} {path}: is a directory; give a file name")
+    for source in inputs:
+        if path.exists() and Path(source).exists() and os.path.samefile(path, source) and not is_stream_target(path):
+            raise OutputPathError(
+                f"{flag} {path}: is the input {source}, which writing would destroy; choose another path"
+            )
     check_output_folder(path.parent if str(path.parent) else Path("."), flag, path)
     if path.exists() and not os.access(path, os.W_OK):
         raise OutputPathError(f"{flag} {path}: the file exists and is not writable; choose another path")

@@ -55,9 +55,12 @@ def track_input(
     if timestamps_path is not None and every_ms is not None:
         raise TrackingError("give either --timestamps or --every-ms, not both")
     # Outputs are checked before any tracking, not after it.
-    check_output_file(out, "--out")
+    inputs = [input_path, *([timestamps_path] if timestamps_path is not None else [])]
+    if input_path.is_dir():
+        inputs += [path for path in input_path.iterdir() if path.is_file()]
+    check_output_file(out, "--out", inputs)
     if video is not None:
-        check_output_file(video, "--video")
+        check_output_file(video, "--video", inputs)
     # Events are read window by window (siamevent.events.streamed), never the whole file:
     # memory stays bounded whatever the file's size, and the boxes are the same.
     sequence = (Sequence(input_path, stream_events=True)
