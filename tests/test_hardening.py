@@ -489,4 +489,5 @@ def test_track_refuses_to_write_over_its_own_input(tmp_path, capsys):
     assert main(["track", str(sequence), "--out", str(sequence / "groundtruth_rect.txt"), "--threads", "1"]) == 1
     assert "which writing would destroy" in one_error_line(capsys, "track")
     assert (sequence / "groundtruth_rect.txt").read_text() == gt
-    assert main(["track", str(sequence), "--out", str(sequence / "boxes.txt"), "--threads", "1"]) == 0
+    for _ in range(2):  # an earlier run's boxes in the sequence folder are an output, not an input
+        assert main(["track", str(sequence), "--out", str(sequence / "boxes.txt"), "--threads", "1"]) == 0

@@ -44,7 +44,7 @@ def track_input(
     Returns ``{"frames", "seconds", "fps", "out"}`` plus ``"video"`` and, when the
     timestamps are the sequence's GT rows, ``"success"`` (got10k success score).
     """
-    from siamevent.data.sequence import Sequence, is_sequence_dir, read_timestamps_us, write_boxes
+    from siamevent.data.sequence import SEQUENCE_FILES, Sequence, is_sequence_dir, read_timestamps_us, write_boxes
     from siamevent.tracking.render import timestamps_every
 
     from siamevent.events.streamed import open_event_source
@@ -57,7 +57,7 @@ def track_input(
     # Outputs are checked before any tracking, not after it.
     inputs = [input_path, *([timestamps_path] if timestamps_path is not None else [])]
     if input_path.is_dir():
-        inputs += [path for path in input_path.iterdir() if path.is_file()]
+        inputs += [input_path / name for name in SEQUENCE_FILES]
     check_output_file(out, "--out", inputs)
     if video is not None:
         check_output_file(video, "--video", inputs)

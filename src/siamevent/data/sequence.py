@@ -37,6 +37,8 @@ TIMESTAMPS_FILE = "timestamps.txt"
 META_FILE = "meta.json"
 FRAMES_DIR = "frames"
 FRAME_TIMESTAMPS_FILE = "frame_timestamps.txt"
+#: the files of a sequence directory that its readers read (outputs must not replace them)
+SEQUENCE_FILES = (EVENTS_FILE, GT_FILE, TIMESTAMPS_FILE, META_FILE, FRAME_TIMESTAMPS_FILE)
 
 
 def blur_dir_name(n: int) -> str:
