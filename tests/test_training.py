@@ -389,6 +389,26 @@ def test_resume_refuses_a_changed_config_and_a_fresh_run_refuses_an_old_dir(data
         train(config.replace(train=config.train.replace(batch_size=1)), tmp_path, resume=True, progress=False)
 
 
+def test_a_run_that_fails_before_its_first_step_leaves_no_run_directory(dataset_dir, tmp_path):
+    """A missing --val made `siamevent train` leave config.json and an empty log in a new --out."""
+    from siamevent.cli import main as cli_main
+
+    out = tmp_path / "new" / "run"
+    mine = tmp_path / "kept"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("the user's")
+    config = tiny_config(dataset_dir, epochs=1, epoch_size=2)
+    config_file = tmp_path / "tiny.json"
+    config.save(config_file)
+    for target in (out, mine):
+        assert cli_main(["train", "--config", str(config_file), "--out", str(target), "--val",
+                         str(tmp_path / "missing"), "--no-progress"]) != 0
+    assert not (tmp_path / "new").exists()
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
+    assert cli_main(["train", "--config", str(config_file), "--out", str(out), "--no-progress"]) == 0
+    assert (out / "last.pt").is_file()
+
+
 def test_init_weights_fine_tunes_from_a_checkpoint_and_rejects_another_model(dataset_dir, saved_checkpoint,
                                                                               tmp_path):
     from siamevent.training.trainer import train

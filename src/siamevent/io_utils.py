@@ -109,6 +109,33 @@ def check_output_file(path: str | os.PathLike, flag: str, inputs=()) -> Path:
     return path
 
 
+def missing_folders(path: str | os.PathLike) -> list[Path]:
+    """The folders from ``path`` upwards that do not exist yet, the deepest first."""
+    missing, folder = [], Path(path)
+    while not folder.exists() and not folder.is_symlink():
+        missing.append(folder)
+        if folder.parent == folder:
+            break
+        folder = folder.parent
+    return missing
+
+
+def remove_what_was_made(paths: list[Path]) -> None:
+    """Undo a set-up that failed: delete these files, then these folders where they are empty.
+
+    ``paths`` names only what the caller created, files before folders, the deepest folder first.
+    """
+    for path in paths:
+        try:
+            if path.is_dir() and not path.is_symlink():
+                if not any(path.iterdir()):
+                    path.rmdir()
+            else:
+                path.unlink(missing_ok=True)
+        except OSError:
+            pass  # what cannot be removed stays: the error being raised matters more
+
+
 def check_output_folder(folder: str | os.PathLike, flag: str, shown: str | os.PathLike | None = None) -> Path:
     """Create ``folder`` if needed and check it is a writable directory, naming ``flag``."""
     folder = Path(folder)

@@ -31,7 +31,7 @@ import torch
 from torch import nn
 
 from siamevent.errors import CheckpointError, ConfigError, TrainingDivergedError, TrainingError
-from siamevent.io_utils import atomic_write_text
+from siamevent.io_utils import atomic_write_text, missing_folders, remove_what_was_made
 from siamevent.models.checkpoint import config_differences, load_weights
 from siamevent.training.checkpoint import read_checkpoint, save_checkpoint
 from siamevent.training.config import ExperimentConfig
@@ -301,6 +301,8 @@ def _load_backbone(net: nn.Module, path: str) -> list[str]:
     return kept_fresh
 
 
+
+
 def _truncate_log(path: Path, last_step: int) -> None:
     """Drop log lines written after the checkpoint a resumed run restarts from."""
     if not path.is_file():
@@ -356,6 +358,7 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
         start_epoch, start_step, global_step, elapsed_before = 0, 0, 0, 0.0
         best_val, best_step = -math.inf, -1
         resume_path = out_dir / RESUME_FILE
+        new_paths: list[Path] = []
         if resume:
             payload = read_checkpoint(resume_path, map_location=context.device)
             if "optimizer" not in payload or "trainer" not in payload:
@@ -384,22 +387,39 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
             if train_cfg.init_backbone:
                 _load_backbone(net, train_cfg.init_backbone)
             if context.is_main:
+                new_paths = [out_dir / name for name in (LOG_FILE, "config.json") if not (out_dir / name).exists()]
+                new_paths += missing_folders(out_dir)
                 out_dir.mkdir(parents=True, exist_ok=True)
                 (out_dir / LOG_FILE).write_text("")
-        if context.is_main:
-            config.save(out_dir / "config.json")
-        barrier(context)
+        try:
+            if context.is_main:
+                config.save(out_dir / "config.json")
+            barrier(context)
 
-        model: nn.Module = PairForward(net, load_teacher(config, context.device), train_cfg.train_template_backbone,
-                                       train_cfg.distill_target, train_cfg.distill_feature_weight)
-        distill_weights = {"distill": train_cfg.distill_weight, "distill_features": train_cfg.distill_feature_weight}
-        if context.enabled:
-            model = nn.parallel.DistributedDataParallel(
-                model, device_ids=[context.device.index] if context.device.type == "cuda" else None
-            )
-        model.train()
-        steps = steps_per_epoch(config, context.world_size)
-        dataset = PairDataset(config)
+            model: nn.Module = PairForward(net, load_teacher(config, context.device), train_cfg.train_template_backbone,
+                                           train_cfg.distill_target, train_cfg.distill_feature_weight)
+            distill_weights = {"distill": train_cfg.distill_weight, "distill_features": train_cfg.distill_feature_weight}
+            if context.enabled:
+                model = nn.parallel.DistributedDataParallel(
+                    model, device_ids=[context.device.index] if context.device.type == "cuda" else None
+                )
+            model.train()
+            steps = steps_per_epoch(config, context.world_size)
+            dataset = PairDataset(config)
+
+            validator = None
+            if train_cfg.val_dir and context.is_main:
+                from siamevent.training.validation import Validator
+
+                from siamevent.evaluation.protocol import Protocol
+
+                validator = Validator(train_cfg.val_dir, train_cfg.val_split, train_cfg.val_tracker,
+                                      train_cfg.val_tracker_set, Protocol(train_cfg.val_protocol, train_cfg.val_segments))
+        except BaseException:
+            # A run that fails before its first step (a missing --val or split, an unreadable
+            # teacher) leaves no half-made run directory that a corrected command would trip over.
+            remove_what_was_made(new_paths)
+            raise
         total_steps = steps * train_cfg.epochs
         bar = tqdm(total=total_steps, initial=min(global_step, total_steps), unit="step",
                    disable=(not context.is_main) or (None if progress is None else not progress))
@@ -407,15 +427,6 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
         steps_this_run = 0
         loss_value = math.nan
         log = open(out_dir / LOG_FILE, "a") if context.is_main else None
-
-        validator = None
-        if train_cfg.val_dir and context.is_main:
-            from siamevent.training.validation import Validator
-
-            from siamevent.evaluation.protocol import Protocol
-
-            validator = Validator(train_cfg.val_dir, train_cfg.val_split, train_cfg.val_tracker,
-                                  train_cfg.val_tracker_set, Protocol(train_cfg.val_protocol, train_cfg.val_segments))
 
         def checkpoint(epoch: int, next_step: int) -> None:
             if context.is_main:
