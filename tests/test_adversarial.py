@@ -322,7 +322,10 @@ def test_kill_during_evaluate_then_resume(tmp_path):
         if (out / "results.json").exists():
             json.loads((out / "results.json").read_text())  # whole, never half written
         for boxes in out.glob("*/*.txt"):
-            assert not boxes.name.startswith(".")
+            if boxes.name.startswith("."):
+                continue  # a kill mid-write leaves its temporary; the next run removes it (checked below)
+            rows = [line.split(",") for line in boxes.read_text().splitlines()]
+            assert rows and len({len(row) for row in rows}) == 1, boxes  # whole, never half written
     finished = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert finished.returncode == 0, finished.stderr
     results = json.loads((out / "results.json").read_text())
