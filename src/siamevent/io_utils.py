@@ -98,8 +98,8 @@ def check_output_file(path: str | os.PathLike, flag: str, inputs=()) -> Path:
     path = Path(path)
     if path.is_dir():
         raise OutputPathError(f"{flag} {path}: is a directory; give a file name")
-    for source in inputs:
-        if path.exists() and Path(source).exists() and os.path.samefile(path, source) and not is_stream_target(path):
+    for source in inputs if path.exists() and not is_stream_target(path) else ():
+        if Path(source).exists() and os.path.samefile(path, source):
             raise OutputPathError(
                 f"{flag} {path}: is the input {source}, which writing would destroy; choose another path"
             )

@@ -301,8 +301,6 @@ def _load_backbone(net: nn.Module, path: str) -> list[str]:
     return kept_fresh
 
 
-
-
 def _truncate_log(path: Path, last_step: int) -> None:
     """Drop log lines written after the checkpoint a resumed run restarts from."""
     if not path.is_file():
