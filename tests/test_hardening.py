@@ -491,3 +491,22 @@ def test_track_refuses_to_write_over_its_own_input(tmp_path, capsys):
     assert (sequence / "groundtruth_rect.txt").read_text() == gt
     for _ in range(2):  # an earlier run's boxes in the sequence folder are an output, not an input
         assert main(["track", str(sequence), "--out", str(sequence / "boxes.txt"), "--threads", "1"]) == 0
+
+
+@pytest.mark.parametrize("argv", [
+    ["track", "{missing}.h5", "--out", "{new}/boxes.txt", "--video", "{new}/video/boxes.mp4", "--init", "1,1,4,4"],
+    ["render", "{missing}.h5", "--out", "{new}/events.mp4"],
+    ["convert", "{missing}.h5", "{new}/events.npz"],
+    ["simulate", "{missing}.mp4", "--out", "{new}/sequence"],
+    ["evaluate", "--dataset", "{missing}", "--trackers", "csrt", "--out", "{new}/results"],
+])
+def test_a_command_that_fails_removes_the_output_folders_it_made_and_only_those(tmp_path, capsys, argv):
+    """`track` and `render` on a missing input left the new folders of --out (and --video) behind."""
+    made, mine = tmp_path / "new" / "deeper", tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("the user's")
+    for new in (made, mine):
+        assert main([token.format(missing=tmp_path / "missing", new=new) for token in argv]) == 1
+        assert "error:" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine"]
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]

@@ -136,6 +136,18 @@ def remove_what_was_made(paths: list[Path]) -> None:
             pass  # what cannot be removed stays: the error being raised matters more
 
 
+@contextlib.contextmanager
+def made_folders_removed_on_failure(folders) -> Iterator[None]:
+    """Run a block that may create ``folders`` and their parents; if it fails, remove those of
+    them that did not exist before it and that it left empty (nothing else: never a user's folder)."""
+    made = [missing for folder in folders for missing in missing_folders(folder)]
+    try:
+        yield
+    except BaseException:
+        remove_what_was_made(made)
+        raise
+
+
 def check_output_folder(folder: str | os.PathLike, flag: str, shown: str | os.PathLike | None = None) -> Path:
     """Create ``folder`` if needed and check it is a writable directory, naming ``flag``."""
     folder = Path(folder)

@@ -17,9 +17,11 @@ import signal
 import sys
 import threading
 import warnings
+from pathlib import Path
 
 from siamevent import __version__
 from siamevent.errors import SiamEventError
+from siamevent.io_utils import made_folders_removed_on_failure
 
 COMMAND_MODULES = (
     "info",
@@ -189,6 +191,14 @@ def sigterm_as_interrupt():
             signal.signal(signal.SIGCHLD, child_handler[0])
 
 
+def output_folders(args: argparse.Namespace) -> list[Path]:
+    """The folders a command may create for its outputs: those holding its output files
+    (``set_defaults(output_files=...)``) and its output folders (``output_folders=...``)."""
+    files = [getattr(args, name) for name in getattr(args, "output_files", ())]
+    folders = [getattr(args, name) for name in getattr(args, "output_folders", ())]
+    return [Path(path).parent for path in files if path] + [Path(path) for path in folders if path]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -207,7 +217,8 @@ def main(argv: list[str] | None = None) -> int:
         return code
 
     try:
-        with warnings_as_one_line(command), sigterm_as_interrupt():
+        with warnings_as_one_line(command), sigterm_as_interrupt(), \
+                made_folders_removed_on_failure(output_folders(args)):
             return int(args.func(args) or 0)
     except BrokenPipeError:
         # The reader went away (`siamevent info F | head`). The Python docs' recipe: point

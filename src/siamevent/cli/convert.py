@@ -14,7 +14,7 @@ def register(subparsers) -> None:
     parser.add_argument("input", help="event file or sequence directory to read")
     parser.add_argument("output", help="file to write (.h5 .hdf5 .npz .txt .csv)")
     add_read_options(parser)
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, output_files=("output",))
 
 
 def run(args) -> int:

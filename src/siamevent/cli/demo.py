@@ -19,7 +19,7 @@ def register(subparsers) -> None:
     parser.add_argument("--config", default="fast", choices=("fast", "paper"), help="tracker preset (default fast)")
     parser.add_argument("--weights", default=None, metavar="PATH", help="checkpoint (default: the shipped weights)")
     parser.add_argument("--seed", type=int, default=None, help="scene seed (default 8, a typical scene)")
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, output_folders=("out",))
 
 
 def run(args: argparse.Namespace) -> int:

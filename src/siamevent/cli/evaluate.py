@@ -44,7 +44,7 @@ def register(subparsers) -> None:
     parser.add_argument("--overwrite", action="store_true",
                         help="replace the results of another evaluation in OUT (default: resume them when "
                              "OUT/evaluate_settings.json matches this run's settings, refuse otherwise)")
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, output_folders=("out",))
 
 
 def run(args: argparse.Namespace) -> int:

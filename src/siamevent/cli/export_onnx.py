@@ -18,7 +18,7 @@ def register(subparsers) -> None:
     parser.add_argument("--config", default="fast", choices=("fast", "paper"), help="preset of the shipped weights (default fast)")
     parser.add_argument("--weights", default=None, metavar="PATH", help="checkpoint (default: the shipped weights)")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, output_folders=("out",))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -25,7 +25,7 @@ def register(subparsers) -> None:
                        help="a frame every N ms (default for an event file: 33.333)")
     parser.add_argument("--fps", type=float, default=30.0, help="playback frame rate (default 30)")
     parser.add_argument("--out", required=True, metavar="OUT.mp4", help="video to write (.mp4, or .gif)")
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, output_files=("out",))
 
 
 def run(args: argparse.Namespace) -> int:

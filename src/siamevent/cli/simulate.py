@@ -63,7 +63,7 @@ def register(subparsers) -> None:
         "--overwrite", action="store_true",
         help="replace SEQ_DIR if it exists (for a folder of videos: re-simulate complete videos too)",
     )
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, output_folders=("out",))
 
 
 def run(args: argparse.Namespace) -> int:

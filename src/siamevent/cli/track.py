@@ -57,7 +57,7 @@ def register(subparsers) -> None:
     parser.add_argument("--live-reader", choices=["process", "thread"], default=None,
                         help="live input: read the stream in a child process (default: decoding never holds "
                              "the tracker's GIL) or on a thread of the tracking process")
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, output_files=("out", "video"))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -44,7 +44,7 @@ def register(subparsers) -> None:
                         help="override any field, e.g. --set model.representation=count2 "
                              "--set train.pairs.edge_init=false (repeatable)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, output_folders=("out",))
 
 
 def build_config(args: argparse.Namespace):
@@ -137,18 +137,13 @@ def run(args: argparse.Namespace) -> int:
     import os
     from pathlib import Path
 
-    from siamevent.io_utils import check_output_folder, missing_folders, remove_what_was_made
+    from siamevent.io_utils import check_output_folder
     from siamevent.training.trainer import train
 
     config = build_config(args)
     check_model_builds(config)
-    made = missing_folders(args.out)
     check_output_folder(args.out, "--out")
-    try:
-        summary = train(config, args.out, resume=args.resume, progress=False if args.no_progress else None)
-    except BaseException:
-        remove_what_was_made(made)  # only folders this command made, and only where they are empty
-        raise
+    summary = train(config, args.out, resume=args.resume, progress=False if args.no_progress else None)
     if int(os.environ.get("RANK", "0")) == 0:  # one summary line under torchrun
         print(f"trained {summary['steps']} steps ({summary['steps_per_s']:.3f} steps/s this run, "
               f"{summary['world_size']} process(es) on {summary['device']}); "
