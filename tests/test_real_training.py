@@ -408,6 +408,57 @@ def test_response_distillation_is_the_kl_divergence_from_the_teachers_maps(split
     torch.testing.assert_close(terms["distill"], response_distillation_loss(responses, expected))
 
 
+def test_response_distillation_takes_a_teacher_of_another_width_and_features_do_not(split_dir, tmp_path):
+    """A wider student (experiments/widen_network.py) learns from the shipped narrow frames network:
+    responses align at any width, conv5 features only at the same width."""
+    from siamevent.training.trainer import train
+
+    frames_model = ModelConfig(representation="frames", exemplar_size=95, instance_size=127, width_mult=0.25)
+    teacher_path = save_checkpoint(tmp_path / "teacher.pt", SiamEventNet(frames_model),
+                                   tiny_config(split_dir).replace(model=frames_model))
+    pairs = {"edge_init": False, "search_window_gt_interval": True, "max_gap_us": 10 * ROW_US, "min_events": 5}
+    config = tiny_config(split_dir, epochs=1, epoch_size=4, distill_from=str(teacher_path), distill_target="response",
+                         pairs=pairs)
+    wide = config.replace(model=config.model.replace(width_mult=0.5))
+    train(wide, tmp_path / "wide", progress=False)
+    log = [json.loads(line) for line in (tmp_path / "wide" / "train_log.jsonl").read_text().splitlines()]
+    assert len(log) == 2 and all(r["distill"] > 0 for r in log)
+    features = wide.replace(train=wide.train.replace(distill_target="features"))
+    with pytest.raises(ConfigError, match="the features must align"):
+        train(features, tmp_path / "features", progress=False)
+
+
+def test_widen_network_doubles_every_layer_and_keeps_the_responses(split_dir, tmp_path):
+    import subprocess
+    import sys
+
+    frames_model = ModelConfig(representation="frames", exemplar_size=95, instance_size=127, width_mult=0.25)
+    torch.manual_seed(7)
+    narrow = SiamEventNet(frames_model)
+    for module in narrow.modules():  # BatchNorm statistics other than the fresh 0 / 1
+        if isinstance(module, torch.nn.BatchNorm2d):
+            module.running_mean.uniform_(-0.2, 0.2)
+            module.running_var.uniform_(0.5, 2.0)
+            module.bias.data.uniform_(-0.3, 0.3)
+    path = save_checkpoint(tmp_path / "narrow.pt", narrow, tiny_config(split_dir).replace(model=frames_model))
+    script = Path(__file__).resolve().parents[1] / "experiments" / "widen_network.py"
+    run = subprocess.run([sys.executable, str(script), "--out", str(tmp_path / "wide.pt"), str(path)],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    wide, config = load_model(tmp_path / "wide.pt")
+    assert config.model.width_mult == 0.5
+    assert [wide.backbone.get_submodule(f"conv{i}")[0].out_channels for i in range(1, 6)] == [48, 128, 192, 192, 128]
+    narrow.eval()
+    z, x = torch.rand(1, 3, 95, 95), torch.rand(1, 3, 127, 127)
+    with torch.no_grad():
+        torch.testing.assert_close(wide(z, x), narrow(z, x), rtol=1e-4, atol=1e-5)
+    # conv2's old channels 0..31 are copied to 0..31 and 32..63: conv3 splits each weight between the
+    # copies unequally (or training could never tell them apart), their sum being the old weight
+    first, second = wide.backbone.conv3[0].weight[0, :32], wide.backbone.conv3[0].weight[0, 32:64]
+    assert not torch.allclose(first, second)
+    torch.testing.assert_close(first + second, narrow.backbone.conv3[0].weight[0, :32])
+
+
 def test_response_and_feature_distillation_together(split_dir, tmp_path):
     from siamevent.training.losses import feature_distillation_loss
     from siamevent.training.pairs import collate_pairs

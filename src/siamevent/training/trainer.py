@@ -161,8 +161,10 @@ def load_teacher(config: ExperimentConfig, device) -> nn.Module | None:
                           f"{model.representation!r}")
     if config.model.representation == "frames":
         raise ConfigError("train.distill_from: the student must be an event network, not representation='frames'")
-    if (model.exemplar_size, model.instance_size, model.width_mult) != (
-            config.model.exemplar_size, config.model.instance_size, config.model.width_mult):
+    # responses of any width align; features only at the student's width
+    compares_features = config.train.distill_target == "features" or config.train.distill_feature_weight
+    if (model.exemplar_size, model.instance_size) != (config.model.exemplar_size, config.model.instance_size) or (
+            compares_features and model.width_mult != config.model.width_mult):
         raise ConfigError(
             f"train.distill_from={path}: its crops / width ({model.exemplar_size}/{model.instance_size}, "
             f"{model.width_mult}) differ from the run's ({config.model.exemplar_size}/"
