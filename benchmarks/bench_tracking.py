@@ -17,6 +17,10 @@ with other jobs inflates far less than wall time. Weights are the shipped ones
 when present, otherwise random (speed does not depend on values).
 
     python benchmarks/bench_tracking.py [--frames 50] [--configs fast paper] [--backends torch onnx] [--threads 2]
+                                        [--checkpoints RUN/model.pt ...]
+
+``--checkpoints`` adds rows for other networks (a wider one, say), each tracked with the `fast`
+tracker preset, in the same run as the shipped ones.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from siamevent.evaluation.speed import (
     timed_updates,
 )
 from siamevent.models import SiamEventNet
+from siamevent.models.checkpoint import load_network
 from siamevent.tracking.config import tracker_preset
 from siamevent.tracking.pretrained import load_pretrained
 from siamevent.tracking.siamevent_tracker import SiamEventTracker
@@ -59,6 +64,8 @@ def main() -> None:
     parser.add_argument("--configs", nargs="+", default=["fast", "paper"], choices=["fast", "paper"])
     parser.add_argument("--backends", nargs="+", default=["torch", "onnx"], choices=["torch", "onnx"])
     parser.add_argument("--threads", type=int, default=2, help="threads for torch, numba and onnxruntime (default 2)")
+    parser.add_argument("--checkpoints", nargs="*", default=[], metavar="PT",
+                        help="also time these networks, with the fast tracker preset")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     numba.set_num_threads(args.threads)
@@ -67,8 +74,9 @@ def main() -> None:
     stream, box, timestamps = scene.events, scene.boxes[0], scene.timestamps_us[: args.frames + 1]
     print(f"scene seed {SCENE_SEED}: {len(stream)} events, {stream.width}x{stream.height}, "
           f"{len(timestamps) - 1} updates (first {WARMUP_UPDATES} not timed); {args.threads} thread(s)")
-    for config in args.configs:
-        net, model_config, origin = network(config)
+    networks = [(config, *network(config)) for config in args.configs]
+    networks += [("fast", *load_network(path), path) for path in args.checkpoints]
+    for config, net, model_config, origin in networks:
         for backend in args.backends:
             print(f"{config} / {backend} ({origin} weights, {model_config.exemplar_size}/"
                   f"{model_config.instance_size} px, width x{model_config.width_mult}, "
