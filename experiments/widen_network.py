@@ -23,6 +23,7 @@ import math
 
 import torch
 
+from siamevent.errors import CheckpointError
 from siamevent.models.checkpoint import build_network
 from siamevent.training.checkpoint import read_checkpoint, save_checkpoint
 
@@ -99,7 +100,10 @@ def main() -> int:
     groups = {layer: getattr(narrow.backbone, layer)[0].groups for layer in LAYERS}
     wide_config = config.replace(model=config.model.replace(width_mult=2 * config.model.width_mult))
     payload["model"] = widen_state(payload["model"], groups, args.seed)
-    wide = build_network(payload, wide_config.model, args.out)
+    try:
+        wide = build_network(payload, wide_config.model, args.out)
+    except CheckpointError as exc:  # a width whose rounded channel counts do not double, a second backbone
+        raise SystemExit(f"widen_network: this network cannot be widened by copying: {exc}") from None
     check_same_responses(narrow, wide)
     print("wrote", save_checkpoint(args.out, wide, wide_config))
     return 0
