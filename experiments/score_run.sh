@@ -3,23 +3,26 @@
 # sessions 10-16): the uniform average of its validation checkpoints of steps 6,000-10,000, tracked
 # on val under TRE with 4 segments, paired per video against the shipped weights' results.
 #
-#   bash experiments/score_run.sh RUN_DIR [VAL_DATASET] [OUT_DIR] [BASELINE_RESULTS]
+#   bash experiments/score_run.sh RUN_DIR [VAL_DATASET] [OUT_DIR] [BASELINE_RESULTS] [TRACKER_SETTINGS]
 #
 # RUN_DIR is a `siamevent train --out` folder run with train.keep_val_checkpoints=true and
 # --val-every 1000. The defaults are the paths of docs/results.md: VAL_DATASET /work/out/val_sim,
 # OUT_DIR /work/out/s15/tre4, BASELINE_RESULTS /work/out/s12/tre4/rd6to10/results.json (made by
 # `python experiments/tracker_variants.py --dataset /work/out/val_sim --out /work/out/s12/tre4
 # --workers 2 --protocol tre --segments 4 '{"rd6to10":{}}'`). The average is written to
-# ${SOUP_DIR:-/work/out/soup}/NAME_6to10.pt, NAME being RUN_DIR's last component.
+# ${SOUP_DIR:-/work/out/soup}/NAME_6to10.pt, NAME being RUN_DIR's last component. TRACKER_SETTINGS
+# are tracker settings the run validated with (its --val-tracker-set), as JSON object members:
+# '"motion_compensation": true'.
 set -euo pipefail
 if [ $# -lt 1 ]; then
-    echo "usage: bash experiments/score_run.sh RUN_DIR [VAL_DATASET] [OUT_DIR] [BASELINE_RESULTS]" >&2
+    echo "usage: bash experiments/score_run.sh RUN_DIR [VAL_DATASET] [OUT_DIR] [BASELINE_RESULTS] [TRACKER_SETTINGS]" >&2
     exit 2
 fi
 RUN_DIR=${1%/}
 VAL=${2:-/work/out/val_sim}
 OUT=${3:-/work/out/s15/tre4}
 BASELINE=${4:-/work/out/s12/tre4/rd6to10/results.json}
+SETTINGS=${5:+, $5}
 NAME=$(basename "$RUN_DIR")_6to10
 CHECKPOINTS=()
 for step in 6 7 8 9 10; do
@@ -39,6 +42,6 @@ SOUP=${SOUP_DIR:-/work/out/soup}/$NAME.pt
 mkdir -p "$(dirname "$SOUP")"
 python "$HERE/average_weights.py" --out "$SOUP" "${CHECKPOINTS[@]}"
 python "$HERE/tracker_variants.py" --dataset "$VAL" --out "$OUT" --workers 2 --protocol tre --segments 4 \
-    "{\"$NAME\":{\"weights\":\"$SOUP\"}}" 2>&1 | tail -1
+    "{\"$NAME\":{\"weights\":\"$SOUP\"$SETTINGS}}" 2>&1 | tail -1
 python "$HERE/paired_difference.py" "$OUT/$NAME/results.json" "$BASELINE"
 python "$HERE/paired_difference.py" --ope "$OUT/$NAME/results.json" "$BASELINE" | tail -1
