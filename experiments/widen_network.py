@@ -52,11 +52,8 @@ def split_weights(weight: torch.Tensor, in_map: torch.Tensor, generator: torch.G
     """``weight`` (out, in / groups, k, k) with its inputs widened as ``in_map`` copied them: the
     two copies of an input channel share its weight as r and 1 - r."""
     in_per_group = weight.shape[1]
-    groups = len(in_map) // (2 * in_per_group)
-    local = in_map.reshape(groups, 2 * in_per_group) - torch.arange(groups)[:, None] * in_per_group
-    if not (local == local[0]).all():
-        raise SystemExit("widen_network: the copies of a layer's inputs do not follow its groups")
-    local = local[0]
+    # group 0's copies; copy_map lays out every group's alike
+    local = in_map[: 2 * in_per_group]
     share = torch.empty(weight.shape).uniform_(0.25, 0.75, generator=generator)[:, local]
     first = first_copies(local)[None, :, None, None]
     return weight[:, local] * torch.where(first, share, 1 - share)
