@@ -17,10 +17,11 @@ with other jobs inflates far less than wall time. Weights are the shipped ones
 when present, otherwise random (speed does not depend on values).
 
     python benchmarks/bench_tracking.py [--frames 50] [--configs fast paper] [--backends torch onnx] [--threads 2]
-                                        [--checkpoints RUN/model.pt ...]
+                                        [--checkpoints RUN/model.pt ...] [--tracker-set KEY=VALUE ...]
 
 ``--checkpoints`` adds rows for other networks (a wider one, say), each tracked with the `fast`
-tracker preset, in the same run as the shipped ones.
+tracker preset, in the same run as the shipped ones; ``--tracker-set`` changes that preset for
+those rows only, as ``siamevent track --tracker-set`` does (``motion_compensation=true``, say).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from siamevent.evaluation.speed import (
 )
 from siamevent.models import SiamEventNet
 from siamevent.models.checkpoint import load_network
-from siamevent.tracking.config import tracker_preset
+from siamevent.tracking.config import parse_tracker_overrides, tracker_preset
 from siamevent.tracking.pretrained import load_pretrained
 from siamevent.tracking.siamevent_tracker import SiamEventTracker
 from siamevent.training.config import preset
@@ -66,6 +67,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2, help="threads for torch, numba and onnxruntime (default 2)")
     parser.add_argument("--checkpoints", nargs="*", default=[], metavar="PT",
                         help="also time these networks, with the fast tracker preset")
+    parser.add_argument("--tracker-set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a field of the fast preset for the --checkpoints rows (repeatable)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     numba.set_num_threads(args.threads)
@@ -74,17 +77,19 @@ def main() -> None:
     stream, box, timestamps = scene.events, scene.boxes[0], scene.timestamps_us[: args.frames + 1]
     print(f"scene seed {SCENE_SEED}: {len(stream)} events, {stream.width}x{stream.height}, "
           f"{len(timestamps) - 1} updates (first {WARMUP_UPDATES} not timed); {args.threads} thread(s)")
-    networks = [(config, *network(config)) for config in args.configs]
-    networks += [("fast", *load_network(path), path) for path in args.checkpoints]
-    for config, net, model_config, origin in networks:
+    checkpoint_overrides = parse_tracker_overrides(args.tracker_set)
+    networks = [(config, *network(config), {}) for config in args.configs]
+    networks += [("fast", *load_network(path), path, checkpoint_overrides) for path in args.checkpoints]
+    for config, net, model_config, origin, overrides in networks:
         for backend in args.backends:
+            changed = "".join(f", {key}={value}" for key, value in overrides.items())
             print(f"{config} / {backend} ({origin} weights, {model_config.exemplar_size}/"
                   f"{model_config.instance_size} px, width x{model_config.width_mult}, "
-                  f"{tracker_preset(config).num_scales} scale(s))")
-            options = {"backend": backend, "num_threads": args.threads}
+                  f"{tracker_preset(config).num_scales} scale(s){changed})")
+            options = {"backend": backend, "num_threads": args.threads, **overrides}
             with_edges = SiamEventTracker(net, model_config, tracker_preset(config, **options))
             edge_timing = timed_updates(with_edges, stream, box, timestamps)
-            tracker = SiamEventTracker(net, model_config, tracker_preset(config, edge_detector=False, **options))
+            tracker = SiamEventTracker(net, model_config, tracker_preset(config, **{**options, "edge_detector": False}))
             calls = record_search_tensors(tracker)
             pipeline = timed_updates(tracker, stream, box, timestamps)
             embedded = timed_calls(tracker.locator.locate, calls)
@@ -92,7 +97,7 @@ def main() -> None:
             print(edge_timing.row("pipeline, edge detector on",
                                   f"({with_edges.num_skipped} of {with_edges.num_updates} skipped)"))
             if tracker_preset(config).search_reach_us:
-                no_reach = SiamEventTracker(net, model_config, tracker_preset(config, search_reach_us=0, **options))
+                no_reach = SiamEventTracker(net, model_config, tracker_preset(config, **{**options, "search_reach_us": 0}))
                 print(timed_updates(no_reach, stream, box, timestamps).row("pipeline, without the search reach"))
             print(pipeline.row("pipeline, edge detector off"))
             print(embedded.row("embedded input only"))
