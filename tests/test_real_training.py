@@ -609,6 +609,22 @@ def test_flip_and_search_event_dropout_augment_pairs_and_nothing_else(split_dir)
         tiny_config(split_dir, pairs={"flip_prob": 1.5})
 
 
+def test_event_template_fraction_takes_the_template_from_the_events_and_leaves_the_rest(split_dir):
+    pairs = {"edge_init": True, "search_window_gt_interval": True, "max_gap_us": 10 * ROW_US, "min_events": 1}
+    edge = PairSampler(tiny_config(split_dir, data_split="train", pairs=pairs))
+    events = PairSampler(tiny_config(split_dir, data_split="train", pairs={**pairs, "event_template_fraction": 1.0}))
+    no_edge = PairSampler(tiny_config(split_dir, data_split="train", pairs={**pairs, "edge_init": False}))
+    for index in range(4):
+        a, b, c = edge.pair(0, index), events.pair(0, index), no_edge.pair(0, index)
+        assert (a.sequence, a.search_window, a.template_window) == (b.sequence, b.search_window, b.template_window)
+        np.testing.assert_array_equal(a.search.t, b.search.t)
+        for field in ("x", "y", "t", "p"):  # the events before the template time, as without edge init
+            np.testing.assert_array_equal(getattr(b.template, field), getattr(c.template, field))
+        assert not np.array_equal(a.template.t, b.template.t)
+    with pytest.raises(ConfigError, match="event_template_fraction"):
+        tiny_config(split_dir, pairs={"event_template_fraction": 1.5})
+
+
 def test_negative_pairs_search_away_from_the_target_and_label_every_cell_background(split_dir):
     from siamevent.training.losses import balanced_logistic_loss
     from siamevent.training.pairs import collate_pairs

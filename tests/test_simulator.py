@@ -412,6 +412,27 @@ def test_target_edge_events_shift_scales_with_the_target():
         target_edge_events(frame, (25, 15, 30, 20), duration_us=4)
 
 
+def test_a_directed_sweep_moves_in_a_straight_line_and_fires_the_polarities_of_that_motion():
+    from siamevent.simulator.edge_init import camera_path
+
+    path = camera_path(1.0, 4, direction=(3.0, 4.0))
+    assert len(path) == 9 and path[-1] == pytest.approx((1.2, 1.6))  # 2 x 1 px along (0.6, 0.8)
+    frame = rectangle_scene()
+    box = (25, 15, 30, 20)
+    right = target_edge_events(frame, box, min_shift_px=2.0, direction=(1.0, 0.0))
+    left = target_edge_events(frame, box, min_shift_px=2.0, direction=(-1.0, 0.0))
+    x, y = right.x.astype(int), right.y.astype(int)
+    assert not ((y >= 14) & (y <= 16) & (x > 29) & (x < 51)).any()  # edges along the motion stay silent
+    # The bright rectangle's leading side brightens as it moves right, the trailing one darkens;
+    # moving left swaps them.
+    leading, trailing = (x >= 55) & (x <= 58), (x >= 25) & (x <= 28)
+    assert right.p[leading].min() > 0 and right.p[trailing].max() <= 0
+    lx = left.x.astype(int)
+    assert left.p[(lx >= 22) & (lx <= 25)].min() > 0
+    with pytest.raises(SimulationError, match="direction"):
+        camera_path(1.0, 4, direction=(0.0, 0.0))
+
+
 def test_min_shift_px_is_a_floor_under_the_sweep_of_small_targets():
     from siamevent.simulator.edge_init import sweep_length
 

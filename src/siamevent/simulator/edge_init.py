@@ -22,9 +22,17 @@ from siamevent.simulator.config import SimulatorConfig
 from siamevent.simulator.esim import EventSimulator, to_grayscale
 
 
-def camera_path(shift_px: float, steps: int) -> list[tuple[float, float]]:
-    """Image offsets (dx, dy): from rest, ``steps`` moves right to ``shift_px``, then ``steps`` down."""
+def camera_path(shift_px: float, steps: int, direction: tuple[float, float] | None = None) -> list[tuple[float, float]]:
+    """Image offsets (dx, dy): from rest, ``steps`` moves right to ``shift_px``, then ``steps`` down;
+    with ``direction``, ``2 steps`` moves along that vector instead, as far (``2 shift_px``)."""
     offsets = [(0.0, 0.0)]
+    if direction is not None:
+        ux, uy = direction
+        norm = float(np.hypot(ux, uy))
+        if not np.isfinite(norm) or norm == 0.0:
+            raise SimulationError(f"camera_path: direction must be a finite non-zero vector, got {direction}")
+        ux, uy = ux / norm, uy / norm
+        return offsets + [(shift_px * k / steps * ux, shift_px * k / steps * uy) for k in range(1, 2 * steps + 1)]
     offsets += [(shift_px * k / steps, 0.0) for k in range(1, steps + 1)]
     offsets += [(shift_px, shift_px * k / steps) for k in range(1, steps + 1)]
     return offsets
@@ -44,12 +52,15 @@ def target_edge_events(
     steps: int = 8,
     duration_us: int = 10_000,
     min_shift_px: float = 0.0,
+    direction: tuple[float, float] | None = None,
 ) -> EventStream:
     """Events of a virtual camera sweep over ``frame``, timestamped in ``(t_us - duration_us, t_us]``.
 
     ``box`` is the target ``x, y, w, h``; only its size matters (it sets the sweep
     length: ``max(shift_fraction * (w + h), min_shift_px)``). Events are in full sensor
-    coordinates; the tracker crops them.
+    coordinates; the tracker crops them. ``direction`` (image x, y) sweeps in a straight line the
+    way the image content moves, so that the edges fire with the polarities of a target moving
+    that way (:func:`camera_path`).
     """
     _, _, box_w, box_h = check_box(box, "target_edge_events: box")
     if steps < 1:
@@ -69,7 +80,7 @@ def target_edge_events(
     simulator = EventSimulator(width, height, config)
     t_start = int(t_us) - int(duration_us)
     chunks = []
-    for k, (dx, dy) in enumerate(camera_path(sweep_length(box_w, box_h, shift_fraction, min_shift_px), steps)):
+    for k, (dx, dy) in enumerate(camera_path(sweep_length(box_w, box_h, shift_fraction, min_shift_px), steps, direction)):
         warp = np.float32([[1, 0, dx], [0, 1, dy]])
         moved = cv2.warpAffine(image, warp, (width, height), flags=cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_REPLICATE)

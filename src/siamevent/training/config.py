@@ -94,6 +94,10 @@ class PairConfig(StrictConfig):
     #: floor (pixels) under the edge initialisation's virtual-camera sweep of 0.01 (w + h);
     #: 0 is the paper's sweep. Match ``TrackerConfig.edge_init_min_shift_px`` at test time
     edge_init_min_shift_px: float = 0.0
+    #: with ``edge_init``, the share of pairs whose template is instead the target region's events
+    #: in the template window, as the tracker takes it from an event file or a live stream (no
+    #: frame), so that one network serves both template sources; 0 = every template edge-initialised
+    event_template_fraction: float = 0.0
     #: warp the search events to the window's end along the global motion that sharpens them
     #: most (:mod:`siamevent.motion`), after the density cap; match ``TrackerConfig.motion_compensation``
     motion_compensation: bool = False
@@ -135,6 +139,8 @@ class PairConfig(StrictConfig):
             )
         if not self.edge_init_min_shift_px >= 0:
             raise ConfigError(f"PairConfig.edge_init_min_shift_px={self.edge_init_min_shift_px} must be >= 0")
+        if not 0.0 <= self.event_template_fraction <= 1.0:
+            raise ConfigError(f"PairConfig.event_template_fraction={self.event_template_fraction} must lie in [0, 1]")
         if not 0.0 <= self.search_event_dropout < 1.0:
             raise ConfigError(f"PairConfig.search_event_dropout={self.search_event_dropout} must lie in [0, 1)")
         if not 0.0 <= self.flip_prob <= 1.0:

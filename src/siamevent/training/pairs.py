@@ -309,7 +309,10 @@ class PairSampler:
             template = _image_crop(track.frame(template_row), z_region, exemplar)
             search = _image_crop(track.frame(search_row), x_region, instance)
         else:
-            frame = track.frame(template_row) if self.pairs.edge_init or self.frames_template else None
+            # The coin is drawn only when the option is on, so runs without it draw the same pairs.
+            edge_init = self.pairs.edge_init and not (
+                self.pairs.event_template_fraction > 0 and rng.random() < self.pairs.event_template_fraction)
+            frame = track.frame(template_row) if edge_init or self.frames_template else None
             if self.frames_template:
                 template = _image_crop(frame, z_region, exemplar)
             elif frame is not None:
