@@ -21,21 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from siamevent.data.sequence import Sequence, is_sequence_dir
-from siamevent.simulator.edge_init import target_edge_events
 from siamevent.tracking.siamevent_tracker import SiamEventTracker
 from one_step import scored_rows, scores
 
 ANGLE_BINS = 16
-
-
-def directional_template(tracker: SiamEventTracker, sequence: Sequence, direction):
-    """``(events, window)`` of the first frame's edge initialisation swept along ``direction``."""
-    ts0 = int(sequence.timestamps_us[0])
-    frame = tracker.sequence_frame(sequence, ts0)
-    span = tracker.config.template_window_us
-    events = target_edge_events(frame, sequence.init_box, t_us=ts0, duration_us=span,
-                                min_shift_px=tracker.config.edge_init_min_shift_px, direction=direction)
-    return events, (ts0 - span, ts0)
 
 
 def run(tracker: SiamEventTracker, sequence: Sequence, variant: str, min_move: float):
@@ -45,7 +34,7 @@ def run(tracker: SiamEventTracker, sequence: Sequence, variant: str, min_move: f
     paper_events, paper_window = tracker.edge_init_template(sequence, sequence.init_box, ts0)
     cache = {}
     predicted, rows = [], scored_rows(sequence)
-    moved = 0
+    moved, current = 0, None
     for k in rows:
         move = (gt[k, :2] + gt[k, 2:] / 2) - (gt[k - 1, :2] + gt[k - 1, 2:] / 2)
         if variant == "paper" or np.hypot(*move) < min_move:
@@ -56,9 +45,12 @@ def run(tracker: SiamEventTracker, sequence: Sequence, variant: str, min_move: f
             angle = round(math.atan2(move[1], move[0]) / (2 * math.pi) * ANGLE_BINS) % ANGLE_BINS
             if angle not in cache:
                 theta = 2 * math.pi * angle / ANGLE_BINS
-                cache[angle] = directional_template(tracker, sequence, (sign * math.cos(theta), sign * math.sin(theta)))
+                cache[angle] = tracker.edge_init_template(sequence, sequence.init_box, ts0,
+                                                          direction=(sign * math.cos(theta), sign * math.sin(theta)))
             events, window = cache[angle]
-        tracker.init(events, sequence.init_box, ts0, time_window=window)
+        if events is not current:  # embed a template only when the choice changes
+            tracker.init(events, sequence.init_box, ts0, time_window=window)
+            current = events
         tracker.place(gt[k - 1], int(ts[k - 1]))
         predicted.append(tracker.update(tracker.window(stream, int(ts[k - 1]), int(ts[k])), int(ts[k])))
     return (*scores(predicted, gt[rows]), moved / max(len(rows), 1))

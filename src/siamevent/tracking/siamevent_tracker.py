@@ -395,9 +395,10 @@ class SiamEventTracker(EventTracker):
                 return "edge_init"
         return super().init_sequence(sequence, stream, box, t_us)
 
-    def edge_init_template(self, sequence, box, t_us: int):
+    def edge_init_template(self, sequence, box, t_us: int, direction: tuple[float, float] | None = None):
         """``(events, window)`` of the target edge initialisation of the sequence's frame at ``t_us``,
-        or ``(None, None)`` when the sequence has no frame at that time."""
+        or ``(None, None)`` when the sequence has no frame at that time; ``direction`` sweeps in a
+        straight line instead of the paper's path (``target_edge_events``)."""
         from siamevent.simulator.edge_init import target_edge_events
 
         frame = self.sequence_frame(sequence, t_us)
@@ -407,7 +408,7 @@ class SiamEventTracker(EventTracker):
         # (siamevent.training.pairs), so template times normalise the same way.
         span = self.config.template_window_us
         events = target_edge_events(frame, box, t_us=t_us, duration_us=span,
-                                    min_shift_px=self.config.edge_init_min_shift_px)
+                                    min_shift_px=self.config.edge_init_min_shift_px, direction=direction)
         return events, (t_us - span, t_us)
 
     @staticmethod
