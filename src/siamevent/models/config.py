@@ -1,4 +1,4 @@
-"""The network's own config: representation, crop sizes, backbone width, head, input normalisation.
+"""The network's own config: representation, crop sizes, backbone width, heads, input normalisation.
 
 It lives beside the model (``siamevent.training.config`` re-exports it) so that the
 model layer imports nothing from the training layer above it.
@@ -70,6 +70,9 @@ class ModelConfig(StrictConfig):
     template_input: TemplateInput = "events"
     #: time constant (us) of the ``decay2`` leaky integration; its windows should span a few
     decay_us: float = 100_000.0
+    #: a scale head (:mod:`siamevent.models.scale_head`) that regresses the target's size
+    #: change from the depthwise correlation; ``TrackerConfig.scale_head_lr`` uses it
+    scale_head: bool = False
 
     def __post_init__(self) -> None:
         _check_crop_sizes(self.exemplar_size, self.instance_size)

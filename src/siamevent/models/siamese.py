@@ -14,8 +14,9 @@ import torch
 from torch import nn
 
 from siamevent.models.backbone import AlexNetBN
-from siamevent.models.head import XCorrHead
 from siamevent.models.config import ModelConfig
+from siamevent.models.head import XCorrHead
+from siamevent.models.scale_head import ScaleHead
 
 FRAME_CHANNELS = 3
 #: pixels whose absolute value is at most this count as empty in the "mean" normalisation
@@ -56,6 +57,7 @@ class SiamEventNet(nn.Module):
         self.template_backbone = (AlexNetBN(FRAME_CHANNELS, width_mult=self.config.width_mult)
                                   if self.config.template_input == "frames" else None)
         self.head = XCorrHead(self.config.head_scale, learnable=self.config.head_learnable)
+        self.scale_head = ScaleHead(self.backbone.out_channels) if self.config.scale_head else None
 
     @property
     def uses_events(self) -> bool:
@@ -86,6 +88,12 @@ class SiamEventNet(nn.Module):
     def correlate(self, zf: torch.Tensor, xf: torch.Tensor) -> torch.Tensor:
         """Response ``(B, 1, R, R)`` of template features against search features."""
         return self.head(zf, xf)
+
+    def scale_maps(self, zf: torch.Tensor, xf: torch.Tensor) -> torch.Tensor:
+        """Log size changes ``(B, 2, R, R)`` (width, height) at every response cell."""
+        if self.scale_head is None:
+            raise ValueError("this SiamEventNet has no scale head (ModelConfig.scale_head=False)")
+        return self.scale_head(zf, xf)
 
     def forward(self, z: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         return self.correlate(self.template_features(z), self.features(x))

@@ -36,6 +36,10 @@ class TrackerConfig(StrictConfig):
     scale_penalty: float = 0.9745
     #: how far the target size moves toward the winning scale (0 = never, 1 = at once)
     scale_lr: float = 0.59
+    #: with a network that has a scale head (``ModelConfig.scale_head``): each update multiplies
+    #: the width and height by exp(scale_head_lr x the head's log change at the peak), on top of
+    #: any scale search; 0 leaves the head unused. A network without the head ignores it
+    scale_head_lr: float = 0.0
     #: weight of the cosine (Hann) displacement prior mixed into the normalised response
     window_influence: float = 0.176
     #: bicubic upsampling factor of the response map (17 -> 272 in SiamFC)
@@ -102,6 +106,8 @@ class TrackerConfig(StrictConfig):
             raise ConfigError(f"TrackerConfig.scale_penalty must be in (0, 1], got {self.scale_penalty}")
         if not 0.0 <= self.scale_lr <= 1.0:
             raise ConfigError(f"TrackerConfig.scale_lr must be in [0, 1], got {self.scale_lr}")
+        if not 0.0 <= self.scale_head_lr <= 1.0:
+            raise ConfigError(f"TrackerConfig.scale_head_lr must be in [0, 1], got {self.scale_head_lr}")
         if not 0.0 <= self.window_influence <= 1.0:
             raise ConfigError(
                 f"TrackerConfig.window_influence must be in [0, 1], got {self.window_influence}"

@@ -5,7 +5,8 @@ constant baked into it (one export serves every target):
 
 * ``template.onnx``: ``z (1, C, E, E) -> zf`` (the backbone);
 * ``search.onnx``: ``x (S, C, I, I), zf -> response (S, 1, R, R)`` (the backbone,
-  then the cross-correlation head with ``zf`` as the convolution kernel).
+  then the cross-correlation head with ``zf`` as the convolution kernel), and with a
+  scale head also ``scales (S, 2, R, R)`` (:mod:`siamevent.models.scale_head`).
 
 The batch axis of ``x`` is dynamic, so one export serves 1 or 3 scales. The
 event embedding stays outside the graphs: it is a scatter of a variable number
@@ -50,7 +51,10 @@ def _graphs(net):
             self.net = net
 
         def forward(self, x, zf):
-            return self.net.correlate(zf, self.net.features(x))
+            xf = self.net.features(x)
+            if self.net.scale_head is None:
+                return self.net.correlate(zf, xf)
+            return self.net.correlate(zf, xf), self.net.scale_maps(zf, xf)
 
     return TemplateBranch().eval(), SearchBranch().eval()
 
@@ -66,6 +70,7 @@ def export_branches(net, model_config) -> tuple[bytes, bytes]:
     # (template batch 1, search batch > 1) is then the one recorded, and it is
     # valid for any number of scales.
     x = torch.zeros(2, channels, model_config.instance_size, model_config.instance_size)
+    outputs = ["response"] + (["scales"] if net.scale_head is not None else [])
     template_bytes, search_bytes = io.BytesIO(), io.BytesIO()
     with torch.no_grad(), warnings.catch_warnings():
         # The tracer warns about the head's batch-size test and about the legacy
@@ -78,8 +83,8 @@ def export_branches(net, model_config) -> tuple[bytes, bytes]:
         )
         torch.onnx.export(
             search_branch, (x, zf), search_bytes, dynamo=False, opset_version=OPSET,
-            input_names=["x", "zf"], output_names=["response"],
-            dynamic_axes={"x": {0: "scales"}, "response": {0: "scales"}},
+            input_names=["x", "zf"], output_names=outputs,
+            dynamic_axes={"x": {0: "scales"}, **{name: {0: "scales"} for name in outputs}},
         )
     return template_bytes.getvalue(), search_bytes.getvalue()
 
@@ -135,6 +140,8 @@ class OnnxBranches:
     def __init__(self, template_model: bytes | Path, search_model: bytes | Path, num_threads: int = 0):
         self._template = _session(template_model, num_threads)
         self._search = _session(search_model, num_threads)
+        #: the search graph also gives the scale head's maps (an export of a network with one)
+        self.has_scale_head = len(self._search.get_outputs()) > 1
 
     @classmethod
     def from_network(cls, net, model_config, num_threads: int = 0) -> "OnnxBranches":
@@ -157,5 +164,10 @@ class OnnxBranches:
         return self._template.run(None, {"z": np.ascontiguousarray(z, dtype=np.float32)})[0]
 
     def responses(self, template_features: np.ndarray, x: np.ndarray) -> np.ndarray:
+        return self.responses_and_scales(template_features, x)[0]
+
+    def responses_and_scales(self, template_features: np.ndarray, x: np.ndarray):
+        """``(S, R, R)`` responses and the scale head's ``(S, 2, R, R)`` maps (None without a head)."""
         feeds = {"x": np.ascontiguousarray(x, dtype=np.float32), "zf": template_features}
-        return self._search.run(None, feeds)[0][:, 0]
+        outputs = self._search.run(None, feeds)
+        return outputs[0][:, 0], (outputs[1] if self.has_scale_head else None)

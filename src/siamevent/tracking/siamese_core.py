@@ -10,7 +10,8 @@ caller (events embedded by :mod:`siamevent.crops`, or image crops). It then
    map peaks highest,
 4. normalises that map, mixes in the cosine window (``window_influence``),
 5. maps the peak's displacement from the map centre back to sensor pixels,
-6. moves the target size toward the winning scale by ``scale_lr``,
+6. moves the target size toward the winning scale by ``scale_lr``, and with a scale head
+   (``scale_head_lr``) by the head's log size change read at the peak,
 7. clamps centre and size to the sensor.
 
 This follows siamfc-pytorch's ``TrackerSiamFC.update`` step for step, except that
@@ -45,18 +46,24 @@ class TorchBranches:
 
         self._torch = torch
         self.net = net.eval()
+        self.has_scale_head = getattr(net, "scale_head", None) is not None
 
     def template(self, z: np.ndarray):
         with self._torch.inference_mode():
             return self.net.template_features(self._torch.from_numpy(np.ascontiguousarray(z, dtype=np.float32)))
 
     def responses(self, template_features, x: np.ndarray) -> np.ndarray:
+        return self.responses_and_scales(template_features, x)[0]
+
+    def responses_and_scales(self, template_features, x: np.ndarray):
+        """``(S, R, R)`` responses and the scale head's ``(S, 2, R, R)`` maps (None without a head)."""
         torch = self._torch
         with torch.inference_mode():
             xf = self.net.features(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)))
             # A template batch of 1 is shared by every scale (siamevent.models.head).
             out = self.net.correlate(template_features, xf)
-        return out[:, 0].numpy()
+            scales = self.net.scale_maps(template_features, xf).numpy() if self.has_scale_head else None
+        return out[:, 0].numpy(), scales
 
 
 def as_branches(net):
@@ -102,6 +109,7 @@ class SiameseLocator:
         self.exemplar_size = int(exemplar_size)
         self.instance_size = int(instance_size)
         self.scales = scale_factors(config.num_scales, config.scale_step)
+        self.uses_scale_head = config.scale_head_lr > 0 and bool(getattr(self.branches, "has_scale_head", False))
         self._template = None
         self._window = None
         self._stride = None
@@ -132,6 +140,9 @@ class SiameseLocator:
 
     def responses(self, search_tensors: np.ndarray) -> np.ndarray:
         """Raw ``(S, R, R)`` response maps, one per scale, before any post-processing."""
+        return self._responses_and_scales(search_tensors)[0]
+
+    def _responses_and_scales(self, search_tensors: np.ndarray):
         if self._template is None:
             raise TrackingError("set_template() must be called before locate()")
         x = np.asarray(search_tensors, dtype=np.float32)
@@ -141,7 +152,9 @@ class SiameseLocator:
                 f"search tensors must have shape ({expected[0]}, C, {expected[1]}, {expected[2]}) "
                 f"(one per scale), got {x.shape}"
             )
-        return self.branches.responses(self._template, x)
+        if self.uses_scale_head:
+            return self.branches.responses_and_scales(self._template, x)
+        return self.branches.responses(self._template, x), None
 
     def _prepare(self, response_size: int) -> None:
         if self._stride is not None:
@@ -172,7 +185,7 @@ class SiameseLocator:
         leaves it unclamped.
         """
         cfg = self.config
-        raw = self.responses(search_tensors)
+        raw, scale_maps = self._responses_and_scales(search_tensors)
         self._prepare(raw.shape[-1])
         upsampled_side = raw.shape[-1] * cfg.response_upsample
         maps = np.stack([
@@ -197,13 +210,28 @@ class SiameseLocator:
         disp_instance = np.array([col - centre_index, row - centre_index]) * self._stride / cfg.response_upsample
         cx, cy = np.asarray(center, dtype=np.float64) + disp_instance * pixels_per_instance
 
-        size_change = (1.0 - cfg.scale_lr) + cfg.scale_lr * scale
+        size_change = np.full(2, (1.0 - cfg.scale_lr) + cfg.scale_lr * scale)
+        if scale_maps is not None:
+            # the upsampled pixel's position on the response grid (cv2.resize's pixel-centre mapping)
+            cell = (np.array([row, col]) + 0.5) / cfg.response_upsample - 0.5
+            size_change *= np.exp(cfg.scale_head_lr * _bilinear(scale_maps[scale_index], *cell))
         w, h = np.asarray(target_size, dtype=np.float64) * size_change
         if sensor_size is not None:
             cx, cy, w, h = clamp_state(cx, cy, w, h, sensor_size, cfg.min_target_size)
         else:
             w, h = max(w, cfg.min_target_size), max(h, cfg.min_target_size)
         return Location((float(cx), float(cy)), (float(w), float(h)), peak_score, scale_index)
+
+
+def _bilinear(maps: np.ndarray, row: float, col: float) -> np.ndarray:
+    """``maps (K, R, R)`` read at the fractional cell ``(row, col)``, clamped to the grid."""
+    size = maps.shape[-1]
+    row, col = float(np.clip(row, 0, size - 1)), float(np.clip(col, 0, size - 1))
+    r0, c0 = min(int(row), size - 2), min(int(col), size - 2)
+    fr, fc = row - r0, col - c0
+    top = maps[:, r0, c0] * (1 - fc) + maps[:, r0, c0 + 1] * fc
+    bottom = maps[:, r0 + 1, c0] * (1 - fc) + maps[:, r0 + 1, c0 + 1] * fc
+    return (top * (1 - fr) + bottom * fr).astype(np.float64)
 
 
 def clamp_state(cx: float, cy: float, w: float, h: float, sensor_size, min_size: float):

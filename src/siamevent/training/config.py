@@ -26,9 +26,13 @@ from typing import Literal
 from siamevent.config import StrictConfig
 from siamevent.errors import ConfigError
 from siamevent.models.config import TOTAL_STRIDE, ModelConfig, Representation, feature_size
+from siamevent.models.scale_head import MAX_LOG_CHANGE
 
 __all__ = ["TOTAL_STRIDE", "ExperimentConfig", "ModelConfig", "PairConfig", "Representation", "SceneSettings",
            "TrainConfig", "feature_size", "load_experiment_config", "preset"]
+
+#: the common and aspect size errors together (4/3 of this) stay inside what the scale head expresses
+MAX_SIZE_JITTER = 0.75 * MAX_LOG_CHANGE
 
 @dataclasses.dataclass(frozen=True)
 class SceneSettings(StrictConfig):
@@ -116,6 +120,11 @@ class PairConfig(StrictConfig):
     #: not hold the target (same window), with every response cell labelled background
     #: (DaSiamRPN's distractor-aware training); 0 = off
     negative_fraction: float = 0.0
+    #: (scale head) cut each search region for a wrong target size, as a tracker whose size
+    #: lags the target's does: the log of the common size error is drawn from
+    #: U(-size_jitter, size_jitter) and an aspect error from a third of that, and the scale
+    #: head learns to undo them (``TrainingPair.size_log_change``); 0 = off
+    size_jitter: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("template_window_us", "search_window_us", "max_gap_us"):
@@ -145,6 +154,8 @@ class PairConfig(StrictConfig):
             raise ConfigError(f"PairConfig.search_event_dropout={self.search_event_dropout} must lie in [0, 1)")
         if not 0.0 <= self.flip_prob <= 1.0:
             raise ConfigError(f"PairConfig.flip_prob={self.flip_prob} must lie in [0, 1]")
+        if not 0.0 <= self.size_jitter <= MAX_SIZE_JITTER:
+            raise ConfigError(f"PairConfig.size_jitter={self.size_jitter} must lie in [0, {MAX_SIZE_JITTER}]")
         if not 0.0 <= self.negative_fraction < 1.0:
             raise ConfigError(f"PairConfig.negative_fraction={self.negative_fraction} must lie in [0, 1)")
         if self.max_overlap_us < 0:
@@ -226,6 +237,11 @@ class TrainConfig(StrictConfig):
     #: "backbone" for all of it): kept out of the optimiser, their BatchNorm statistics still
     #: follow the new input, so a frames network's deeper layers keep what they know
     frozen_layers: tuple[str, ...] = ()
+    #: the frozen layers keep their BatchNorm statistics too (eval mode): what they compute stays
+    #: exactly what the start computed, e.g. to train only a scale head on a finished network
+    frozen_statistics: bool = False
+    #: with ``model.scale_head``: weight of its loss (smooth L1 on the log size change, logged as "scale")
+    scale_weight: float = 1.0
     scene: SceneSettings = dataclasses.field(default_factory=SceneSettings)
     pairs: PairConfig = dataclasses.field(default_factory=PairConfig)
     checkpoint_every_steps: int = 200
@@ -248,6 +264,10 @@ class TrainConfig(StrictConfig):
         if self.procedural_fraction and self.source != "dataset":
             raise ConfigError("TrainConfig.procedural_fraction mixes procedural pairs into a dataset; "
                               "it needs source='dataset' (CLI: --data DIR)")
+        if self.frozen_statistics and not self.frozen_layers:
+            raise ConfigError("TrainConfig.frozen_statistics keeps the statistics of frozen_layers; name them")
+        if not self.scale_weight >= 0:
+            raise ConfigError(f"TrainConfig.scale_weight={self.scale_weight} must be >= 0")
         if self.distill_weight < 0:
             raise ConfigError(f"TrainConfig.distill_weight={self.distill_weight} must be >= 0")
         if not self.distill_feature_weight >= 0:

@@ -85,3 +85,23 @@ def response_distillation_loss(student: torch.Tensor, teacher: torch.Tensor) -> 
     cross = F.binary_cross_entropy_with_logits(student, target, reduction="none")
     entropy = F.binary_cross_entropy_with_logits(teacher, target, reduction="none")
     return (cross - entropy).mean()
+
+
+#: response cells around the target's whose size change the scale head learns (the tracker
+#: reads the head at its peak, which lands within about a cell of the target)
+SCALE_CELL_RADIUS = 1.5
+
+
+def scale_head_loss(scale_maps: torch.Tensor, log_changes: torch.Tensor, negatives=None) -> torch.Tensor:
+    """Smooth L1 between the scale head's maps ``(B, 2, R, R)`` near the map centre and the
+    pairs' true log size changes ``(B, 2)``; negative pairs (no target) are left out."""
+    size = scale_maps.shape[-1]
+    near = response_labels(size, SCALE_CELL_RADIUS).to(scale_maps.device).bool()
+    keep = torch.ones(scale_maps.shape[0], dtype=torch.bool, device=scale_maps.device)
+    if negatives is not None:
+        keep &= ~torch.as_tensor(negatives, dtype=torch.bool, device=scale_maps.device)
+    if not bool(keep.any()):
+        return scale_maps.sum() * 0.0
+    predicted = scale_maps[keep][:, :, near]  # (B', 2, cells)
+    target = log_changes.to(scale_maps.device)[keep][:, :, None].expand_as(predicted)
+    return F.smooth_l1_loss(predicted, target, beta=0.1)

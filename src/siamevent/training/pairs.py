@@ -55,6 +55,9 @@ class TrainingPair:
     #: the search region does not hold the target: every response cell is background
     #: (``PairConfig.negative_fraction``)
     negative: bool = False
+    #: (scale head) log(true / cut-for) of the target's width and height in the search region
+    #: (``PairConfig.size_jitter``)
+    size_log_change: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass
@@ -290,7 +293,10 @@ class PairSampler:
     def _build(self, track: Track, template_row: int, search_row: int, search_us: int, rng) -> TrainingPair:
         exemplar, instance = self.model.exemplar_size, self.model.instance_size
         z_region = self._augmented_region(track.boxes[template_row], exemplar, False, rng)
-        x_region = self._augmented_region(track.boxes[search_row], instance, True, rng)
+        search_box, size_log_change = track.boxes[search_row], (0.0, 0.0)
+        if self.pairs.size_jitter > 0:  # drawn only when on, so other runs draw the same pairs
+            search_box, size_log_change = _mis_sized(search_box, self.pairs.size_jitter, rng)
+        x_region = self._augmented_region(search_box, instance, True, rng)
         negative = False
         if self.pairs.negative_fraction > 0 and rng.random() < self.pairs.negative_fraction:
             away = _region_without(track.boxes[search_row], x_region, track.events.width, track.events.height, rng)
@@ -329,8 +335,9 @@ class PairSampler:
                 return TrainingPair(template, search, z_window, x_window, track.name,
                                     template_image=_image_crop(track.frame(template_row), z_region, exemplar),
                                     search_image=_image_crop(track.frame(search_row), x_region, instance),
-                                    negative=negative)
-        return TrainingPair(template, search, z_window, x_window, track.name, negative=negative)
+                                    negative=negative, size_log_change=size_log_change)
+        return TrainingPair(template, search, z_window, x_window, track.name, negative=negative,
+                            size_log_change=size_log_change)
 
     def precompute_edge_init(self, track: Track) -> None:
         """Simulate the edge initialisation of every valid row of ``track`` now (``precompute_edge_init``)."""
@@ -406,6 +413,15 @@ class PairSampler:
         return all(len(crop) >= self.pairs.min_events for crop in regions)
 
 
+def _mis_sized(box, jitter: float, rng: np.random.Generator):
+    """``box`` with its size wrong by a drawn log error (same centre), and the log change that undoes it."""
+    common = rng.uniform(-jitter, jitter)
+    aspect = rng.uniform(-jitter / 3.0, jitter / 3.0)
+    x, y, w, h = (float(v) for v in box)
+    cw, ch = w * math.exp(common + aspect), h * math.exp(common - aspect)
+    return (x + (w - cw) / 2.0, y + (h - ch) / 2.0, cw, ch), (-(common + aspect), -(common - aspect))
+
+
 #: draws of a negative pair's search centre before the pair stays positive
 NEGATIVE_DRAWS = 20
 
@@ -461,6 +477,7 @@ def collate_pairs(pairs: list[TrainingPair]) -> dict:
         "sequences": [p.sequence for p in pairs],
         "flips": [p.flip for p in pairs],
         "negatives": [p.negative for p in pairs],
+        "size_log_changes": torch.tensor([p.size_log_change for p in pairs], dtype=torch.float32),
     }
     for key in ("template", "search"):
         crops = [getattr(p, key) for p in pairs]

@@ -46,6 +46,7 @@ from siamevent.training.losses import (
     balanced_logistic_loss,
     feature_distillation_loss,
     response_distillation_loss,
+    scale_head_loss,
 )
 from siamevent.training.pairs import PairDataset, collate_pairs, derive_seed
 
@@ -65,13 +66,15 @@ class PairForward(nn.Module):
 
     With a ``teacher`` (a frozen frames network, for distillation) it returns the
     responses and the distillation terms of the pair's frame crops by their log names:
-    ``"distill"`` (``train.distill_target``) and, with a ``feature_weight``, ``"distill_features"``.
+    ``"distill"`` (``train.distill_target``) and, with a ``feature_weight``, ``"distill_features"``;
+    a network with a scale head adds its term, ``"scale"``.
     """
 
     def __init__(self, net, teacher=None, train_template_backbone: bool = False, distill_target: str = "features",
-                 feature_weight: float = 0.0):
+                 feature_weight: float = 0.0, fixed_statistics: tuple[str, ...] = ()):
         super().__init__()
         self.net = net
+        self.fixed_statistics = fixed_statistics
         self.teacher = teacher
         self.distill_target = distill_target
         self.feature_weight = feature_weight
@@ -87,6 +90,8 @@ class PairForward(nn.Module):
             self.teacher.eval()  # its BatchNorm statistics stay those it was trained with
         if self.frozen_template:
             self.net.template_backbone.eval()  # and so do a frozen frames template branch's
+        for name in self.fixed_statistics:  # and those of train.frozen_layers with train.frozen_statistics
+            self.net.get_submodule(name).eval()
         return self
 
     def forward(self, batch: dict):
@@ -103,23 +108,29 @@ class PairForward(nn.Module):
             x = net.embed_crops(batch["search"], config.instance_size, batch["search_windows"])
         flips = batch.get("flips")
         z, x = _mirrored(z, flips), _mirrored(x, flips)
-        if self.teacher is None:
+        if self.teacher is None and net.scale_head is None:
             return net(z, x)
         zf, xf = net.template_features(z), net.features(x)
+        responses = net.correlate(zf, xf)
+        terms = {}
+        if net.scale_head is not None:
+            terms["scale"] = scale_head_loss(net.scale_maps(zf, xf), batch["size_log_changes"], batch.get("negatives"))
+        if self.teacher is None:
+            return responses, terms
         device = zf.device
         with torch.no_grad():
             teacher_z = self.teacher.features(_mirrored(batch["template_image"].to(device), flips))
             teacher_x = self.teacher.features(_mirrored(batch["search_image"].to(device), flips))
-        responses = net.correlate(zf, xf)
 
         def features_term() -> torch.Tensor:
             return 0.5 * (feature_distillation_loss(zf, teacher_z) + feature_distillation_loss(xf, teacher_x))
 
         if self.distill_target == "features":
-            return responses, {"distill": features_term()}
+            terms["distill"] = features_term()
+            return responses, terms
         with torch.no_grad():
             teacher_responses = self.teacher.correlate(teacher_z, teacher_x)
-        terms = {"distill": response_distillation_loss(responses, teacher_responses)}
+        terms["distill"] = response_distillation_loss(responses, teacher_responses)
         if self.feature_weight:
             terms["distill_features"] = features_term()
         return responses, terms
@@ -397,8 +408,10 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
             barrier(context)
 
             model: nn.Module = PairForward(net, load_teacher(config, context.device), train_cfg.train_template_backbone,
-                                           train_cfg.distill_target, train_cfg.distill_feature_weight)
-            distill_weights = {"distill": train_cfg.distill_weight, "distill_features": train_cfg.distill_feature_weight}
+                                           train_cfg.distill_target, train_cfg.distill_feature_weight,
+                                           train_cfg.frozen_layers if train_cfg.frozen_statistics else ())
+            term_weights = {"distill": train_cfg.distill_weight, "distill_features": train_cfg.distill_feature_weight,
+                            "scale": train_cfg.scale_weight}
             if context.enabled:
                 model = nn.parallel.DistributedDataParallel(
                     model, device_ids=[context.device.index] if context.device.type == "cuda" else None
@@ -441,7 +454,7 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
             if validator is None:
                 return
             result = validator(net)
-            net.train()
+            model.train()  # through PairForward, so fixed statistics stay fixed
             record.update(val_success=round(result.success, 4), val_sequences=result.per_sequence,
                           val_seconds=round(result.seconds, 1))
             if result.one_pass_success is not None:
@@ -473,14 +486,14 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
                 batches.epoch, batches.start_step = epoch, first
                 for step_in_epoch, batch in enumerate(_watched(loader, out_dir), start=first):
                     output = model(batch)
-                    distill_terms = {}
+                    terms = {}
                     if isinstance(output, tuple):
-                        output, distill_terms = output
+                        output, terms = output
                     logistic = balanced_logistic_loss(output, train_cfg.label_radius, batch.get("negatives"),
                                                       train_cfg.label_sigma)
-                    loss = logistic + sum(distill_weights[name] * term for name, term in distill_terms.items())
+                    loss = logistic + sum(term_weights[name] * term for name, term in terms.items())
                     # The log's "loss" is the logistic loss alone, comparable across runs with and
-                    # without distillation (whose terms are logged as "distill" and "distill_features").
+                    # without the other terms (logged as "distill", "distill_features" and "scale").
                     loss_value = mean_across_processes(float(logistic.detach()), context)
                     total_value = mean_across_processes(float(loss.detach()), context)
                     if not (math.isfinite(loss_value) and math.isfinite(total_value)):
@@ -499,7 +512,7 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
                         "epoch": epoch, "step": global_step, "loss": loss_value, "lr": lr,
                         "time": round(elapsed_before + time.perf_counter() - run_start, 3),
                     }
-                    for name, term in distill_terms.items():
+                    for name, term in terms.items():
                         record[name] = mean_across_processes(float(term.detach()), context)
                     last_step = epoch == train_cfg.epochs - 1 and step_in_epoch + 1 == steps
                     if global_step % train_cfg.val_every_steps == 0 or last_step:
