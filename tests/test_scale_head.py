@@ -122,7 +122,7 @@ def test_the_tracker_moves_the_size_by_the_heads_change_at_the_peak(backend):
     net = SiamEventNet(HEAD_MODEL).eval()
     net.scale_head.body[-1].bias.data = torch.tensor([0.3, -0.2])  # every cell: wider, shorter
     stream, boxes, ts = moving_square(num_steps=3)
-    config = tracker_preset("fast", edge_detector=False, backend=backend, max_search_density=0.0)
+    config = tracker_preset("fast", edge_detector=False, backend=backend, max_search_density=0.0, scale_head_lr=0.0)
     sizes = [r[1][2:] for r in SiamEventTracker(net, HEAD_MODEL, config.replace(scale_head_lr=0.5))
              .track(stream, boxes[0], ts)]
     expected = np.asarray(boxes[0][2:]) * np.exp(0.5 * np.tanh([0.3, -0.2]) * MAX_LOG_CHANGE)

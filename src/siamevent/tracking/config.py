@@ -152,7 +152,10 @@ _PRESETS = {
     # stronger than the paper's 0.176 was chosen on `val` with the shipped weights
     # (docs/results.md, "Session 8"). A window too sparse to fill the cap reaches back up to
     # 300 ms for the search (small or slow targets; chosen on `val`, docs/results.md, "Session 11").
-    "fast": {"num_scales": 1, "max_search_density": 0.15, "window_influence": 0.22, "search_reach_us": 300_000},
+    # The shipped network's scale head moves the size by 5 % of its estimate per update (chosen on
+    # `val`, docs/results.md, "Session 21"); a network without the head keeps its first size.
+    "fast": {"num_scales": 1, "max_search_density": 0.15, "window_influence": 0.22, "search_reach_us": 300_000,
+             "scale_head_lr": 0.05},
 }
 
 TRACKER_PRESETS = tuple(_PRESETS)
