@@ -164,7 +164,9 @@ class OnnxBranches:
         return self._template.run(None, {"z": np.ascontiguousarray(z, dtype=np.float32)})[0]
 
     def responses(self, template_features: np.ndarray, x: np.ndarray) -> np.ndarray:
-        return self.responses_and_scales(template_features, x)[0]
+        # fetching the response alone leaves the scale head's nodes unrun
+        feeds = {"x": np.ascontiguousarray(x, dtype=np.float32), "zf": template_features}
+        return self._search.run(["response"], feeds)[0][:, 0]
 
     def responses_and_scales(self, template_features: np.ndarray, x: np.ndarray):
         """``(S, R, R)`` responses and the scale head's ``(S, 2, R, R)`` maps (None without a head)."""

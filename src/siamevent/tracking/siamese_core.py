@@ -53,16 +53,19 @@ class TorchBranches:
             return self.net.template_features(self._torch.from_numpy(np.ascontiguousarray(z, dtype=np.float32)))
 
     def responses(self, template_features, x: np.ndarray) -> np.ndarray:
-        return self.responses_and_scales(template_features, x)[0]
+        return self._run(template_features, x, with_scales=False)[0]
 
     def responses_and_scales(self, template_features, x: np.ndarray):
         """``(S, R, R)`` responses and the scale head's ``(S, 2, R, R)`` maps (None without a head)."""
+        return self._run(template_features, x, with_scales=self.has_scale_head)
+
+    def _run(self, template_features, x: np.ndarray, with_scales: bool):
         torch = self._torch
         with torch.inference_mode():
             xf = self.net.features(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)))
             # A template batch of 1 is shared by every scale (siamevent.models.head).
             out = self.net.correlate(template_features, xf)
-            scales = self.net.scale_maps(template_features, xf).numpy() if self.has_scale_head else None
+            scales = self.net.scale_maps(template_features, xf).numpy() if with_scales else None
         return out[:, 0].numpy(), scales
 
 
