@@ -508,10 +508,55 @@ def test_sigterm_stops_training_with_its_loader_workers(dataset_dir, tmp_path):
         process.send_signal(signal.SIGTERM)
         process.send_signal(signal.SIGCONT)
         _, err = process.communicate(timeout=60)
-    assert process.returncode == 128 + signal.SIGTERM
-    assert err.strip().splitlines()[-1] == "siamevent train: terminated"
+    assert process.returncode == 128 + signal.SIGTERM, err[-3000:]
+    assert err.strip().splitlines()[-1] == "siamevent train: terminated", err[-5000:]
     assert "Traceback" not in err and "Exception ignored" not in err, err
     assert not wait_until_ended(workers, timeout=10), "a data-loader worker outlived the run"
+    assert (out / "last.pt").exists() and not (out / "model.pt").exists()
+
+
+def test_a_broken_connection_to_the_loader_names_the_worker_death_behind_it(monkeypatch):
+    import signal
+    from types import SimpleNamespace
+
+    from siamevent.training import trainer
+
+    # A worker that dies while it hands over a batch breaks the connection before torch has seen
+    # it end; one CI run reported that as "a file: connection reset by peer" and code 1.
+    monkeypatch.setattr(trainer, "WORKER_END_WAIT_S", 0.01)
+
+    def loader(*exit_codes):
+        workers = [SimpleNamespace(pid=100 + k, exitcode=code, join=lambda timeout: None)
+                   for k, code in enumerate(exit_codes)]
+        return SimpleNamespace(_iterator=SimpleNamespace(_workers=workers))
+
+    broken = ConnectionResetError(104, "Connection reset by peer")
+    death = trainer.loader_worker_death(broken, loader(None, -signal.SIGTERM))
+    assert death == trainer.WorkerDeath("DataLoader worker (pid 101) is killed by signal: Terminated", True)
+    death = trainer.loader_worker_death(EOFError(), loader(-signal.SIGKILL))
+    assert death == trainer.WorkerDeath("DataLoader worker (pid 100) is killed by signal: Killed", False)
+    assert trainer.loader_worker_death(broken, loader(None)) is None  # workers alive: not a death
+    assert trainer.loader_worker_death(OSError("disk full"), loader(-signal.SIGKILL)) is None
+    torch_seen = RuntimeError("DataLoader worker (pid(s) 7) exited unexpectedly")
+    assert trainer.loader_worker_death(torch_seen, loader(-signal.SIGTERM)).by_sigterm
+    assert not trainer.loader_worker_death(torch_seen, loader(1)).by_sigterm
+
+
+@pytest.mark.skipif(not HAS_PROC, reason="needs Linux /proc to find the worker processes")
+def test_a_terminated_loader_worker_ends_the_run_as_terminated(dataset_dir, tmp_path):
+    import signal
+
+    # The order in which the trainer handles its SIGTERM and its worker's SIGCHLD is up to the
+    # kernel and the trainer's threads (one CI run handled the SIGCHLD first, and the run ended
+    # with "the data-loader worker died" and code 1). This is that order at its extreme: the
+    # worker alone is terminated, and the run ends as terminated all the same.
+    with _background_run(tiny_config(dataset_dir, epochs=1000, num_workers=1), tmp_path) as (process, out, _):
+        for worker in children(process.pid):
+            os.kill(worker, signal.SIGTERM)
+        _, err = process.communicate(timeout=60)
+    assert process.returncode == 128 + signal.SIGTERM, err[-3000:]
+    assert err.strip().splitlines()[-1] == "siamevent train: terminated", err[-5000:]
+    assert "Traceback" not in err and "Exception ignored" not in err, err
     assert (out / "last.pt").exists() and not (out / "model.pt").exists()
 
 

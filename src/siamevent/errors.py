@@ -21,6 +21,23 @@ def quote(text, limit: int = QUOTE_LIMIT) -> str:
     return f"{text[:limit]!r}... ({len(text):,} characters)"
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``kill PID``, ``pkill -f``), raised in the main thread as Ctrl-C raises
+    KeyboardInterrupt, so that the same clean-up runs: a training run's data-loader workers stop
+    with it instead of living on as orphans (each holding a copy of the training events), and
+    partial outputs are removed. A run whose data-loader worker was terminated ends with it.
+
+    ``under_way`` is set once one is raised: a process is terminated once, so the signals that
+    follow (``pkill -f`` reaches the trainer and its worker in either order) are not raised again
+    inside the clean-up, where a destructor would print and swallow them."""
+
+    under_way = False
+
+    def __init__(self, *args):
+        super().__init__(*args)
+        Terminated.under_way = True
+
+
 class SiamEventError(Exception):
     """Base class of every error siamevent raises on purpose."""
 

@@ -20,7 +20,7 @@ import warnings
 from pathlib import Path
 
 from siamevent import __version__
-from siamevent.errors import SiamEventError
+from siamevent.errors import SiamEventError, Terminated
 from siamevent.io_utils import made_folders_removed_on_failure
 
 COMMAND_MODULES = (
@@ -148,12 +148,6 @@ def warnings_as_one_line(command: str):
         warnings.formatwarning = original
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM (``kill PID``), raised in the main thread as Ctrl-C raises KeyboardInterrupt, so that
-    the same clean-up runs: a training run's data-loader workers stop with it instead of living on
-    as orphans (each holding a copy of the training events), and partial outputs are removed."""
-
-
 def _ignore_signal(signum, frame):
     pass
 
@@ -180,8 +174,10 @@ def sigterm_as_interrupt():
         # "OSError: Signal 17 ignored due to race condition", with a traceback.
         if not child_handler:
             child_handler.append(signal.signal(signal.SIGCHLD, _ignore_signal))
-        raise Terminated()
+        if not Terminated.under_way:
+            raise Terminated()
 
+    Terminated.under_way = False
     previous = signal.signal(signal.SIGTERM, handle)
     try:
         yield

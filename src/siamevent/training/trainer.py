@@ -20,9 +20,13 @@ logs the same losses and ends with the same weights as one that never stopped.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import json
 import math
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -30,7 +34,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from siamevent.errors import CheckpointError, ConfigError, TrainingDivergedError, TrainingError
+from siamevent.errors import CheckpointError, ConfigError, Terminated, TrainingDivergedError, TrainingError
 from siamevent.io_utils import atomic_write_text, missing_folders, remove_what_was_made
 from siamevent.models.checkpoint import config_differences, load_weights
 from siamevent.training.checkpoint import read_checkpoint, save_checkpoint
@@ -241,7 +245,19 @@ def _load_initial_weights(net: nn.Module, config: ExperimentConfig, path: str) -
 LOADER_TIMEOUT_S = 900.0
 
 
-def _dead_loader_worker(exc: BaseException) -> str | None:
+#: how long a broken connection to the data-loader worker waits for the worker to have ended
+WORKER_END_WAIT_S = 10.0
+
+
+@dataclasses.dataclass(frozen=True)
+class WorkerDeath:
+    """A data-loader worker's death: torch's words for it, and whether SIGTERM ended it."""
+
+    text: str
+    by_sigterm: bool
+
+
+def _torch_worker_death_message(exc: BaseException) -> str | None:
     """torch's message when a data-loader worker died, if that is what ``exc`` or its causes are.
 
     torch raises it from its SIGCHLD handler in whatever the training process runs at that moment,
@@ -256,6 +272,55 @@ def _dead_loader_worker(exc: BaseException) -> str | None:
             return " ".join(text.split())
         exc = exc.__cause__ or exc.__context__
     return None
+
+
+def _ended_workers(loader, wait_s: float) -> list[tuple[int, int]]:
+    """``(pid, exit code)`` of the loader's workers that have ended, each waited for up to
+    ``wait_s`` in all. The worker processes are torch's, private: read defensively."""
+    workers = getattr(getattr(loader, "_iterator", None), "_workers", ())
+    deadline = time.monotonic() + wait_s
+    ended = []
+    for worker in workers:
+        with contextlib.suppress(Exception):
+            worker.join(timeout=max(0.0, deadline - time.monotonic()))
+        code = getattr(worker, "exitcode", None)
+        if code:
+            ended.append((worker.pid, code))
+    return ended
+
+
+def loader_worker_death(exc: BaseException, loader) -> WorkerDeath | None:
+    """How a data-loader worker of ``loader`` died, if that is what ended the run with ``exc``.
+
+    Which sign of it comes first is a race: torch's SIGCHLD handler names the signal, its queue
+    finds the worker gone ("exited unexpectedly"), or the worker, dying while it hands over a
+    batch, breaks the connection (``ConnectionResetError``, ``EOFError``) before it has ended.
+    """
+    text = _torch_worker_death_message(exc)
+    if text is None and not isinstance(exc, (ConnectionError, EOFError)):
+        return None
+    ended = _ended_workers(loader, wait_s=0.0 if text else WORKER_END_WAIT_S)
+    if text is None:
+        if not ended:
+            return None
+        pid, code = ended[0]
+        how = f"is killed by signal: {signal.strsignal(-code)}" if code < 0 else f"exited with code {code}"
+        text = f"DataLoader worker (pid {pid}) {how}"
+    by_sigterm = "killed by signal: Terminated" in text or any(code == -signal.SIGTERM for _, code in ended)
+    return WorkerDeath(text, by_sigterm)
+
+
+@contextlib.contextmanager
+def _child_deaths_ignored(active: bool):
+    """SIGCHLD handled by a no-op within, when ``active`` and in the main thread (where handlers are set)."""
+    if not active or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGCHLD, lambda signum, frame: None)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGCHLD, previous)
 
 
 def _watched(loader, out_dir: Path):
@@ -477,6 +542,7 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
             timeout=LOADER_TIMEOUT_S if train_cfg.num_workers else 0,
             persistent_workers=train_cfg.num_workers > 0,
         )
+        ending: BaseException | None = None
         try:
             for epoch in range(start_epoch, train_cfg.epochs):
                 lr = train_cfg.learning_rate(epoch)
@@ -530,22 +596,35 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
                     if global_step % train_cfg.checkpoint_every_steps == 0 and step_in_epoch + 1 < steps:
                         checkpoint(epoch, step_in_epoch + 1)
                 checkpoint(epoch + 1, 0)
+        except KeyboardInterrupt as exc:
+            # Ctrl-C or SIGTERM: a fresh one, raised once the workers have stopped, for the
+            # caught one's traceback holds the loader's iterator, and with it the workers.
+            ending = type(exc)()
         except Exception as exc:
-            death = _dead_loader_worker(exc)
+            death = loader_worker_death(exc, loader)
             if death is None:
                 raise
-            raise TrainingError(
-                f"{out_dir}: the data-loader worker died ({death.rstrip('. ')}); a worker killed by signal 9 "
-                "was most often stopped by the kernel's out-of-memory killer (each worker holds the split's "
-                f"events and frames: run fewer jobs beside it). {RESUME_FILE} keeps the last checkpoint: "
-                "rerun the same command with --resume"
-            ) from None
+            if death.by_sigterm:
+                # `pkill -f` terminates the trainer and its worker, in either order: whichever
+                # signal is handled first, the run ends as terminated, its checkpoint kept.
+                ending = Terminated()
+            else:
+                ending = TrainingError(
+                    f"{out_dir}: the data-loader worker died ({death.text.rstrip('. ')}); a worker killed by signal 9 "
+                    "was most often stopped by the kernel's out-of-memory killer (each worker holds the split's "
+                    f"events and frames: run fewer jobs beside it). {RESUME_FILE} keeps the last checkpoint: "
+                    "rerun the same command with --resume"
+                )
         finally:
-            # The persistent workers end with the last reference to their loader.
-            del loader
+            # The persistent workers end with the last reference to their loader; once one has
+            # died, torch's SIGCHLD handler would report each death again from the loader's destructor.
+            with _child_deaths_ignored(ending is not None):
+                del loader
             bar.close()
             if log is not None:
                 log.close()
+        if ending is not None:
+            raise ending
         seconds = time.perf_counter() - run_start
         if context.is_main:
             save_checkpoint(out_dir / FINAL_FILE, net, config)
