@@ -60,15 +60,6 @@ def test_target_region_matches_paper_formula():
     assert sw == pytest.approx(rw * 255 / 127) and sh == pytest.approx(rh * 255 / 127)
 
 
-def test_a_region_floor_enlarges_only_regions_below_it_and_keeps_their_aspect():
-    rw, rh = geometry.target_region_size(8.0, 16.0)  # 20 x 28: geometric-mean side 23.7
-    fw, fh = geometry.target_region_size(8.0, 16.0, min_side=32.0)
-    assert fw * fh == pytest.approx(32.0 ** 2) and fw / fh == pytest.approx(rw / rh)
-    assert geometry.target_region_size(40.0, 20.0, min_side=32.0) == geometry.target_region_size(40.0, 20.0)
-    sw, sh = geometry.search_region_size(8.0, 16.0, min_side=32.0)
-    assert (sw, sh) == pytest.approx((fw * 255 / 127, fh * 255 / 127))
-
-
 def test_clamp_box_inside_sensor():
     assert geometry.clamp_box((-10, -10, 20, 20), 100, 80) == (0.0, 0.0, 20.0, 20.0)
     assert geometry.clamp_box((90, 70, 20, 20), 100, 80) == (80.0, 60.0, 20.0, 20.0)

@@ -423,23 +423,6 @@ def test_tiny_and_sensor_sized_boxes(square, box):
     assert np.all(sizes[:, 0] <= WIDTH) and np.all(sizes[:, 1] <= HEIGHT)
 
 
-def test_a_region_floor_widens_the_crops_of_a_small_target_and_not_its_box(square):
-    stream, boxes, ts = square
-    floored = make_tracker(edge_detector=False, min_region_frac=0.5)  # a 64 px side on the 128 px sensor
-    floored.init(floored.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
-    side = 0.5 * WIDTH
-    assert np.sqrt(np.prod(floored._target_region(*floored._size))) == pytest.approx(side)
-    assert floored._search_region() == pytest.approx((side * 127 / 87, side * 127 / 87))
-    paper = make_tracker(edge_detector=False)
-    paper.init(paper.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
-    assert paper._search_region() == search_region_size(20.0, 20.0, 87, 127)  # 30 px < 64: floored above
-    assert not np.allclose(np.asarray(floored.locator._template), np.asarray(paper.locator._template))
-    x, y, w, h = floored.update(floored.window(stream, int(ts[0]), int(ts[1])), int(ts[1]))
-    assert np.all(np.isfinite((x, y, w, h))) and w < side and h < side
-    with pytest.raises(ConfigError, match="min_region_frac"):
-        tracker_preset("paper", min_region_frac=1.5)
-
-
 def test_timestamps_beyond_the_stream_keep_the_last_box(square):
     stream, boxes, ts = square
     # The first late window still holds the stream's remaining events; the next two are empty.

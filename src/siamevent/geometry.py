@@ -51,25 +51,19 @@ def context_padding(w: float, h: float) -> float:
     return (w + h) / 2.0
 
 
-def target_region_size(w: float, h: float, min_side: float = 0.0) -> tuple[float, float]:
+def target_region_size(w: float, h: float) -> tuple[float, float]:
     """The target-centred region (w + p) x (h + p), p = (w + h)/2.
 
-    Equals the paper's (h/2 + 3w/2) x (w/2 + 3h/2). A region whose geometric-mean side is
-    below ``min_side`` (pixels) is enlarged to it, keeping its aspect: a tiny target gets more
-    context, and a search region it cannot leave in one update.
+    Equals the paper's (h/2 + 3w/2) x (w/2 + 3h/2).
     """
     p = context_padding(w, h)
-    rw, rh = w + p, h + p
-    side = math.sqrt(rw * rh)
-    if side < min_side:
-        return rw * min_side / side, rh * min_side / side
-    return rw, rh
+    return w + p, h + p
 
 
 def search_region_size(w: float, h: float, exemplar: int = EXEMPLAR_SIZE,
-                       instance: int = INSTANCE_SIZE, min_side: float = 0.0) -> tuple[float, float]:
-    """The search region: the target region (``min_side`` as there) scaled by instance/exemplar (255/127)."""
-    rw, rh = target_region_size(w, h, min_side)
+                       instance: int = INSTANCE_SIZE) -> tuple[float, float]:
+    """The search region: the target region scaled by instance/exemplar (255/127)."""
+    rw, rh = target_region_size(w, h)
     factor = instance / exemplar
     return rw * factor, rh * factor
 

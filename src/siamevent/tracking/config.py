@@ -86,11 +86,6 @@ class TrackerConfig(StrictConfig):
     backend: Literal["torch", "onnx"] = "torch"
     #: smallest width/height (pixels) the tracked box may shrink to
     min_target_size: float = 2.0
-    #: smallest side (geometric mean) of the target region, and so of the template and search
-    #: regions, as a fraction of the sensor's longer side; 0 keeps the paper's (w + p) x (h + p)
-    #: for every target. A tiny target (8 x 16 px on a 320 px sensor) has a search region of
-    #: 40 x 55 px that one fast update can leave
-    min_region_frac: float = 0.0
     #: threads for torch / onnxruntime; 0 keeps the library default (all cores). On a
     #: machine shared with other busy processes use 1: a parallel region waits for
     #: its slowest thread, and descheduled threads made the fast network's torch
@@ -113,8 +108,6 @@ class TrackerConfig(StrictConfig):
             raise ConfigError(f"TrackerConfig.scale_lr must be in [0, 1], got {self.scale_lr}")
         if not 0.0 <= self.scale_head_lr <= 1.0:
             raise ConfigError(f"TrackerConfig.scale_head_lr must be in [0, 1], got {self.scale_head_lr}")
-        if not 0.0 <= self.min_region_frac <= 1.0:
-            raise ConfigError(f"TrackerConfig.min_region_frac must be in [0, 1], got {self.min_region_frac}")
         if not 0.0 <= self.window_influence <= 1.0:
             raise ConfigError(
                 f"TrackerConfig.window_influence must be in [0, 1], got {self.window_influence}"

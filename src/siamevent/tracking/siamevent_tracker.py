@@ -200,7 +200,7 @@ class SiamEventTracker(EventTracker):
             # init time: the template waits for the first window that shows the target.
             self.deferred_template = "none"
             return
-        rw, rh = self._target_region(w, h)
+        rw, rh = target_region_size(w, h)
         template = self.embed_regions(events, (cx, cy), [(rw, rh)], self.exemplar_size, int(t0), int(t1))
         self.locator.set_template(template)
 
@@ -217,7 +217,7 @@ class SiamEventTracker(EventTracker):
             raise TrackingError("these weights take an event template; call init() with the template's events")
         height, width = frame.shape[:2]
         cx, cy, w, h = self._start(box, width, height, t_us)
-        crop = crop_image(frame, cx, cy, *self._target_region(w, h), self.exemplar_size)
+        crop = crop_image(frame, cx, cy, *target_region_size(w, h), self.exemplar_size)
         self.locator.set_template(np.ascontiguousarray(np.moveaxis(crop, -1, 0), dtype=np.float32))
 
     def _start(self, box, width, height, t_us: int) -> tuple[float, float, float, float]:
@@ -236,15 +236,6 @@ class SiamEventTracker(EventTracker):
         self.num_skipped = 0
         self.num_held = 0
         return cx, cy, w, h
-
-    def _target_region(self, w: float, h: float) -> tuple[float, float]:
-        """The template region of a ``w`` x ``h`` target: (w + p) x (h + p), at least ``min_region_frac`` of the sensor."""
-        return target_region_size(w, h, self.config.min_region_frac * max(self._sensor))
-
-    def _search_region(self) -> tuple[float, float]:
-        """The search region (at scale 1) of the current target."""
-        return search_region_size(*self._size, self.exemplar_size, self.instance_size,
-                                  self.config.min_region_frac * max(self._sensor))
 
     def _move_to(self, box, t_us: int) -> tuple[float, float, float, float]:
         """The target state at the checked ``box``, clamped to the sensor, at time ``t_us``."""
@@ -281,7 +272,7 @@ class SiamEventTracker(EventTracker):
         ):
             self.num_skipped += 1
             return self.box
-        search_size = self._search_region()
+        search_size = search_region_size(*self._size, self.exemplar_size, self.instance_size)
         if reached is not events:
             events, t0 = reached, min(t0, t_us - self.config.reach_us)
         events, t0 = self.cap_search_density(events, search_size, t0)
@@ -292,7 +283,7 @@ class SiamEventTracker(EventTracker):
             return self.box
         self._center, self._size = location.center, location.target_size
         if self.config.template_update_rate > 0:
-            template = self.embed_regions(events, self._center, [self._target_region(*self._size)],
+            template = self.embed_regions(events, self._center, [target_region_size(*self._size)],
                                           self.exemplar_size, t0, t_us)
             self.locator.blend_template(template, self.config.template_update_rate)
         return self.box
@@ -312,7 +303,7 @@ class SiamEventTracker(EventTracker):
         if self._too_few_for_a_template(events):
             self.num_skipped += 1
             return self.box
-        rw, rh = self._target_region(*self._size)
+        rw, rh = target_region_size(*self._size)
         self.locator.set_template(self.embed_regions(events, self._center, [(rw, rh)], self.exemplar_size, t0, t_us))
         self.deferred_template = "first_window"
         return self.box
@@ -335,7 +326,7 @@ class SiamEventTracker(EventTracker):
 
     def _under_cap(self, events: EventStream) -> bool:
         """Whether the largest search region around the current box holds no more events than the cap."""
-        search_size = self._search_region()
+        search_size = search_region_size(*self._size, self.exemplar_size, self.instance_size)
         return density_cut(events.x, events.y, *self._center, *self._largest_search(search_size),
                            self.config.max_search_density) == 0
 
