@@ -164,12 +164,14 @@ class OnnxBranches:
         return self._template.run(None, {"z": np.ascontiguousarray(z, dtype=np.float32)})[0]
 
     def responses(self, template_features: np.ndarray, x: np.ndarray) -> np.ndarray:
-        # fetching the response alone leaves the scale head's nodes unrun
-        feeds = {"x": np.ascontiguousarray(x, dtype=np.float32), "zf": template_features}
-        return self._search.run(["response"], feeds)[0][:, 0]
+        return self._run(template_features, x, with_scales=False)[0]
 
     def responses_and_scales(self, template_features: np.ndarray, x: np.ndarray):
         """``(S, R, R)`` responses and the scale head's ``(S, 2, R, R)`` maps (None without a head)."""
+        return self._run(template_features, x, with_scales=self.has_scale_head)
+
+    def _run(self, template_features: np.ndarray, x: np.ndarray, with_scales: bool):
+        # fetching the response alone leaves the scale head's nodes unrun
         feeds = {"x": np.ascontiguousarray(x, dtype=np.float32), "zf": template_features}
-        outputs = self._search.run(None, feeds)
-        return outputs[0][:, 0], (outputs[1] if self.has_scale_head else None)
+        outputs = self._search.run(["response", "scales"] if with_scales else ["response"], feeds)
+        return outputs[0][:, 0], (outputs[1] if with_scales else None)
