@@ -51,19 +51,30 @@ def context_padding(w: float, h: float) -> float:
     return (w + h) / 2.0
 
 
-def target_region_size(w: float, h: float) -> tuple[float, float]:
+def target_region_size(w: float, h: float, min_side: float = 0.0) -> tuple[float, float]:
     """The target-centred region (w + p) x (h + p), p = (w + h)/2.
 
-    Equals the paper's (h/2 + 3w/2) x (w/2 + 3h/2).
+    Equals the paper's (h/2 + 3w/2) x (w/2 + 3h/2). A region whose geometric-mean side is
+    below ``min_side`` (pixels) is enlarged to it, keeping its aspect
+    (``ModelConfig.min_region_frac``).
     """
     p = context_padding(w, h)
-    return w + p, h + p
+    rw, rh = w + p, h + p
+    floor_factor = math.exp(region_floor_log(w, h, min_side))
+    return rw * floor_factor, rh * floor_factor
+
+
+def region_floor_log(w: float, h: float, min_side: float) -> float:
+    """log of the factor by which ``min_side`` enlarges the target region of a ``w`` x ``h`` target (0 if none)."""
+    p = context_padding(w, h)
+    side = math.sqrt((w + p) * (h + p))
+    return math.log(min_side / side) if side < min_side else 0.0
 
 
 def search_region_size(w: float, h: float, exemplar: int = EXEMPLAR_SIZE,
-                       instance: int = INSTANCE_SIZE) -> tuple[float, float]:
-    """The search region: the target region scaled by instance/exemplar (255/127)."""
-    rw, rh = target_region_size(w, h)
+                       instance: int = INSTANCE_SIZE, min_side: float = 0.0) -> tuple[float, float]:
+    """The search region: the target region (floored at ``min_side`` as there) scaled by instance/exemplar (255/127)."""
+    rw, rh = target_region_size(w, h, min_side)
     factor = instance / exemplar
     return rw * factor, rh * factor
 

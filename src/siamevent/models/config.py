@@ -73,6 +73,11 @@ class ModelConfig(StrictConfig):
     #: a scale head (:mod:`siamevent.models.scale_head`) that regresses the target's size
     #: change from the depthwise correlation; ``TrackerConfig.scale_head_lr`` uses it
     scale_head: bool = False
+    #: smallest side (geometric mean) of the target region, and so of the template and search
+    #: regions, as a fraction of the sensor's longer side, in training pairs and in tracking
+    #: alike; 0 keeps the paper's (w + p) x (h + p) for every target. A tiny target (8 x 16 px on
+    #: a 320 px sensor) has a search region of 40 x 55 px that one fast update can leave
+    min_region_frac: float = 0.0
 
     def __post_init__(self) -> None:
         _check_crop_sizes(self.exemplar_size, self.instance_size)
@@ -87,6 +92,8 @@ class ModelConfig(StrictConfig):
                               "template is a frame already")
         if not self.decay_us > 0:
             raise ConfigError(f"ModelConfig.decay_us={self.decay_us} must be positive")
+        if not 0.0 <= self.min_region_frac <= 1.0:
+            raise ConfigError(f"ModelConfig.min_region_frac={self.min_region_frac} must lie in [0, 1]")
         if self.head_scale <= 0:
             raise ConfigError(f"ModelConfig.head_scale={self.head_scale} must be positive")
 

@@ -179,13 +179,16 @@ class SiameseLocator:
         target_size,
         search_size,
         sensor_size=None,
+        size_log_offset: float = 0.0,
     ) -> Location:
         """One search step.
 
         ``search_tensors`` is ``(S, C, I, I)``; tensor ``i`` covers the region of
         size ``search_size * self.scales[i]`` (sensor pixels, per axis) centred on
         ``center``. ``sensor_size = (width, height)`` clamps the result; ``None``
-        leaves it unclamped.
+        leaves it unclamped. ``size_log_offset`` is added to the scale head's log size change
+        before ``scale_head_lr`` damps it: the search region's floor factor over the template's
+        (``ModelConfig.min_region_frac``), 0 without a floor.
         """
         cfg = self.config
         raw, scale_maps = self._responses_and_scales(search_tensors)
@@ -217,7 +220,7 @@ class SiameseLocator:
         if scale_maps is not None:
             # the upsampled pixel's position on the response grid (cv2.resize's pixel-centre mapping)
             cell = (np.array([row, col]) + 0.5) / cfg.response_upsample - 0.5
-            size_change *= np.exp(cfg.scale_head_lr * _bilinear(scale_maps[scale_index], *cell))
+            size_change *= np.exp(cfg.scale_head_lr * (_bilinear(scale_maps[scale_index], *cell) + size_log_offset))
         w, h = np.asarray(target_size, dtype=np.float64) * size_change
         if sensor_size is not None:
             cx, cy, w, h = clamp_state(cx, cy, w, h, sensor_size, cfg.min_target_size)

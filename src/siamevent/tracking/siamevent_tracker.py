@@ -43,7 +43,7 @@ import numpy as np
 from siamevent.crops import crop_region_events, resample, sampling_grid
 from siamevent.errors import TrackingError
 from siamevent.events import EventStream
-from siamevent.geometry import check_box, density_cut, search_region_size, target_region_size
+from siamevent.geometry import check_box, density_cut, region_floor_log, search_region_size, target_region_size
 from siamevent.motion import compensate_motion
 from siamevent.tracking.base import EventTracker, TrackResult, check_timestamps
 from siamevent.tracking.config import TrackerConfig, tracker_preset
@@ -93,6 +93,7 @@ class SiamEventTracker(EventTracker):
         self._center = None
         self._size = None
         self._sensor = None
+        self._template_floor_log = 0.0
         self._t_last = None
         self._last_window = None  # (stream, t_from, t_to, events) of the last since_last window, for the reach
         #: None (template built at init), "none" (waiting for a window that shows the target)
@@ -200,9 +201,9 @@ class SiamEventTracker(EventTracker):
             # init time: the template waits for the first window that shows the target.
             self.deferred_template = "none"
             return
-        rw, rh = target_region_size(w, h)
-        template = self.embed_regions(events, (cx, cy), [(rw, rh)], self.exemplar_size, int(t0), int(t1))
-        self.locator.set_template(template)
+        template = self.embed_regions(events, (cx, cy), [self._target_region(w, h)], self.exemplar_size,
+                                      int(t0), int(t1))
+        self._set_template(template, w, h)
 
     def _too_few_for_a_template(self, events: EventStream) -> bool:
         """The edge detector's rule (at most ``edge_ratio`` x the target region's area events in
@@ -217,8 +218,13 @@ class SiamEventTracker(EventTracker):
             raise TrackingError("these weights take an event template; call init() with the template's events")
         height, width = frame.shape[:2]
         cx, cy, w, h = self._start(box, width, height, t_us)
-        crop = crop_image(frame, cx, cy, *target_region_size(w, h), self.exemplar_size)
-        self.locator.set_template(np.ascontiguousarray(np.moveaxis(crop, -1, 0), dtype=np.float32))
+        crop = crop_image(frame, cx, cy, *self._target_region(w, h), self.exemplar_size)
+        self._set_template(np.ascontiguousarray(np.moveaxis(crop, -1, 0), dtype=np.float32), w, h)
+
+    def _set_template(self, template: np.ndarray, w: float, h: float) -> None:
+        """Keep ``template``, the crop of a ``w`` x ``h`` target, and how much the region floor enlarged it."""
+        self.locator.set_template(template)
+        self._template_floor_log = self._floor_log(w, h)
 
     def _start(self, box, width, height, t_us: int) -> tuple[float, float, float, float]:
         """Reset the state to the (clipped) ``box`` at ``t_us`` on a ``width`` x ``height`` sensor."""
@@ -236,6 +242,19 @@ class SiamEventTracker(EventTracker):
         self.num_skipped = 0
         self.num_held = 0
         return cx, cy, w, h
+
+    def _floor_log(self, w: float, h: float) -> float:
+        """How much (log) ``ModelConfig.min_region_frac`` enlarges the region of a ``w`` x ``h`` target."""
+        return region_floor_log(w, h, self.model_config.min_region_frac * max(self._sensor))
+
+    def _target_region(self, w: float, h: float) -> tuple[float, float]:
+        """The template region of a ``w`` x ``h`` target, floored as the weights were trained."""
+        return target_region_size(w, h, self.model_config.min_region_frac * max(self._sensor))
+
+    def _search_region(self) -> tuple[float, float]:
+        """The search region (at scale 1) of the current target, floored as the weights were trained."""
+        return search_region_size(*self._size, self.exemplar_size, self.instance_size,
+                                  self.model_config.min_region_frac * max(self._sensor))
 
     def _move_to(self, box, t_us: int) -> tuple[float, float, float, float]:
         """The target state at the checked ``box``, clamped to the sensor, at time ``t_us``."""
@@ -272,18 +291,20 @@ class SiamEventTracker(EventTracker):
         ):
             self.num_skipped += 1
             return self.box
-        search_size = search_region_size(*self._size, self.exemplar_size, self.instance_size)
+        search_size = self._search_region()
         if reached is not events:
             events, t0 = reached, min(t0, t_us - self.config.reach_us)
         events, t0 = self.cap_search_density(events, search_size, t0)
         tensors = self.search_tensors(events, search_size, t0, t_us)
-        location = self.locator.locate(tensors, self._center, self._size, search_size, self._sensor)
+        location = self.locator.locate(tensors, self._center, self._size, search_size, self._sensor,
+                                       size_log_offset=self._floor_log(*self._size) - self._template_floor_log)
         if self.config.min_peak_logit is not None and location.peak_score < self.config.min_peak_logit:
             self.num_held += 1
             return self.box
         self._center, self._size = location.center, location.target_size
         if self.config.template_update_rate > 0:
-            template = self.embed_regions(events, self._center, [target_region_size(*self._size)],
+            # the blend keeps the first template's floor factor: the floor only changes it for tiny targets
+            template = self.embed_regions(events, self._center, [self._target_region(*self._size)],
                                           self.exemplar_size, t0, t_us)
             self.locator.blend_template(template, self.config.template_update_rate)
         return self.box
@@ -303,8 +324,9 @@ class SiamEventTracker(EventTracker):
         if self._too_few_for_a_template(events):
             self.num_skipped += 1
             return self.box
-        rw, rh = target_region_size(*self._size)
-        self.locator.set_template(self.embed_regions(events, self._center, [(rw, rh)], self.exemplar_size, t0, t_us))
+        template = self.embed_regions(events, self._center, [self._target_region(*self._size)], self.exemplar_size,
+                                      t0, t_us)
+        self._set_template(template, *self._size)
         self.deferred_template = "first_window"
         return self.box
 
@@ -326,7 +348,7 @@ class SiamEventTracker(EventTracker):
 
     def _under_cap(self, events: EventStream) -> bool:
         """Whether the largest search region around the current box holds no more events than the cap."""
-        search_size = search_region_size(*self._size, self.exemplar_size, self.instance_size)
+        search_size = self._search_region()
         return density_cut(events.x, events.y, *self._center, *self._largest_search(search_size),
                            self.config.max_search_density) == 0
 

@@ -26,7 +26,7 @@ import numpy as np
 from siamevent.crops import RegionEvents, crop_image, crop_region_events, region_grid
 from siamevent.errors import SequenceError
 from siamevent.events import EventStream
-from siamevent.geometry import density_cut, search_region_size, target_region_size
+from siamevent.geometry import density_cut, region_floor_log, search_region_size, target_region_size
 from siamevent.motion import compensate_motion
 from siamevent.training.config import ExperimentConfig
 
@@ -74,6 +74,13 @@ class Track:
 
     def frame(self, row: int) -> np.ndarray | None:
         return None if self.frames is None else self.frames[row]
+
+    @property
+    def longer_side(self) -> int:
+        """The sensor's longer side in pixels (of the frames where a frames track has no events)."""
+        if self.events is not None:
+            return max(self.events.width, self.events.height)
+        return max(self.frame(int(self.valid_rows[0])).shape[:2])
 
     @property
     def valid_rows(self) -> np.ndarray:
@@ -276,12 +283,13 @@ class PairSampler:
             return None
         return template_row, int(allowed[rng.integers(len(allowed))])
 
-    def _augmented_region(self, box, out_size: int, search: bool, rng: np.random.Generator):
+    def _augmented_region(self, track: Track, box, out_size: int, search: bool, rng: np.random.Generator):
         x, y, w, h = (float(v) for v in box)
+        min_side = self._min_region_side(track)
         if search:
-            rw, rh = search_region_size(w, h, self.model.exemplar_size, self.model.instance_size)
+            rw, rh = search_region_size(w, h, self.model.exemplar_size, self.model.instance_size, min_side)
         else:
-            rw, rh = target_region_size(w, h)
+            rw, rh = target_region_size(w, h, min_side)
         stretch = self.pairs.max_stretch
         rw *= 1.0 + rng.uniform(-stretch, stretch)
         rh *= 1.0 + rng.uniform(-stretch, stretch)
@@ -290,13 +298,20 @@ class PairSampler:
         cy = y + h / 2.0 + shift[1] * rh / out_size
         return cx, cy, rw, rh
 
+    def _min_region_side(self, track: Track) -> float:
+        """``ModelConfig.min_region_frac`` of ``track``'s sensor, in pixels."""
+        return self.model.min_region_frac * track.longer_side if self.model.min_region_frac > 0 else 0.0
+
     def _build(self, track: Track, template_row: int, search_row: int, search_us: int, rng) -> TrainingPair:
         exemplar, instance = self.model.exemplar_size, self.model.instance_size
-        z_region = self._augmented_region(track.boxes[template_row], exemplar, False, rng)
+        z_region = self._augmented_region(track, track.boxes[template_row], exemplar, False, rng)
         search_box, size_log_change = track.boxes[search_row], (0.0, 0.0)
         if self.pairs.size_jitter > 0:  # drawn only when on, so other runs draw the same pairs
             search_box, size_log_change = _mis_sized(search_box, self.pairs.size_jitter, rng)
-        x_region = self._augmented_region(search_box, instance, True, rng)
+        if self.model.min_region_frac > 0:
+            size_log_change = _floored_size_log_change(size_log_change, track.boxes[template_row], search_box,
+                                                       self._min_region_side(track))
+        x_region = self._augmented_region(track, search_box, instance, True, rng)
         negative = False
         if self.pairs.negative_fraction > 0 and rng.random() < self.pairs.negative_fraction:
             away = _region_without(track.boxes[search_row], x_region, track.events.width, track.events.height, rng)
@@ -358,7 +373,7 @@ class PairSampler:
         if cached is None:
             box = track.boxes[row]
             x, y, w, h = (float(v) for v in box)
-            rw, rh = target_region_size(w, h)
+            rw, rh = target_region_size(w, h, self._min_region_side(track))
             # The largest stretch, plus the largest shift in sensor pixels, on each side.
             grow = (1.0 + self.pairs.max_stretch) * (1.0 + 2.0 * self.pairs.max_shift_px / self.model.exemplar_size)
             region = (x + w / 2.0, y + h / 2.0, rw * grow + 2.0, rh * grow + 2.0)
@@ -420,6 +435,19 @@ def _mis_sized(box, jitter: float, rng: np.random.Generator):
     x, y, w, h = (float(v) for v in box)
     cw, ch = w * math.exp(common + aspect), h * math.exp(common - aspect)
     return (x + (w - cw) / 2.0, y + (h - ch) / 2.0, cw, ch), (-(common + aspect), -(common - aspect))
+
+
+def _floored_size_log_change(size_log_change, template_box, search_box, min_side: float):
+    """The scale head's label when regions are floored at ``min_side``.
+
+    The head reads the target's size in the search crop against its size in the template crop.
+    Without a floor both crops scale with their box, so that ratio is the search box's size
+    error. A floored region does not grow with its box, so the label gains the log factor the
+    floor enlarged the search region by and loses the template's; the tracker adds the same
+    difference back (``SiameseLocator.locate``'s ``size_log_offset``).
+    """
+    offset = region_floor_log(*template_box[2:4], min_side) - region_floor_log(*search_box[2:4], min_side)
+    return size_log_change[0] + offset, size_log_change[1] + offset
 
 
 #: draws of a negative pair's search centre before the pair stays positive
