@@ -100,3 +100,20 @@ def test_a_frames_network_takes_the_floor_from_the_frames_size(split_dir):
     bright = [int(np.count_nonzero(pair.template.max(axis=0) > 100)) for pair in (plain, floored)]
     # the 18 x 14 px square fills less of a template crop cut 48 px wide than of one cut 32 px wide
     assert 0 < bright[1] < 0.7 * bright[0]
+
+
+def test_the_siamfc_frames_baseline_cuts_the_regions_its_weights_were_trained_with():
+    from siamevent.baselines.siamfc_frames import SiamFCFrameTracker
+
+    torch.manual_seed(0)
+    net = SiamEventNet(SMALL_MODEL.replace(representation="frames", input_norm="none", min_region_frac=0.5))
+    tracker = SiamFCFrameTracker(net=net, config="fast")
+    searched = []
+    locate = tracker.locator.locate
+    tracker.locator.locate = lambda search, center, size, search_size, **kw: (
+        searched.append(search_size) or locate(search, center, size, search_size, **kw))
+    image = np.zeros((120, 160, 3), np.uint8)
+    image[40:60, 50:70] = 255
+    tracker.init_frame(image, (50, 40, 20, 20))  # region 40 px, under the 80 px floor
+    tracker.update_frame(image)
+    assert searched == [pytest.approx((80 * 127 / 87, 80 * 127 / 87))]

@@ -19,7 +19,7 @@ import numpy as np
 
 from siamevent.crops import crop_image
 from siamevent.errors import TrackingError
-from siamevent.geometry import check_box, search_region_size, target_region_size
+from siamevent.geometry import check_box, region_floor_log, search_region_size, target_region_size
 from siamevent.tracking.base import FrameTracker
 
 SIAMFC_WEIGHTS_NAME = "siamfc"
@@ -52,15 +52,21 @@ class SiamFCFrameTracker(FrameTracker):
         model_config = getattr(net, "config", None)
         self.exemplar_size = int(getattr(model_config, "exemplar_size", 127))
         self.instance_size = int(getattr(model_config, "instance_size", 255))
+        #: the region floor the weights were trained with (ModelConfig.min_region_frac)
+        self.min_region_frac = float(getattr(model_config, "min_region_frac", 0.0))
         self.config = tracker_preset(config, **overrides)
         self.locator = SiameseLocator(net, self.config, self.exemplar_size, self.instance_size)
         self._state = None
+        self._min_side = 0.0
+        self._template_floor_log = 0.0
 
     def init_frame(self, image: np.ndarray, box) -> None:
         x, y, w, h = check_box(box)
         cx, cy = x + w / 2, y + h / 2
-        rw, rh = target_region_size(w, h)
+        self._min_side = self.min_region_frac * max(image.shape[:2])
+        rw, rh = target_region_size(w, h, self._min_side)
         self.locator.set_template(image_tensor(crop_image(image, cx, cy, rw, rh, self.exemplar_size)))
+        self._template_floor_log = region_floor_log(w, h, self._min_side)
         self._state = (cx, cy, w, h)
 
     def place(self, box) -> None:
@@ -72,13 +78,14 @@ class SiamFCFrameTracker(FrameTracker):
 
     def update_frame(self, image: np.ndarray) -> tuple[float, float, float, float]:
         cx, cy, w, h = self._state
-        sw, sh = search_region_size(w, h, self.exemplar_size, self.instance_size)
+        sw, sh = search_region_size(w, h, self.exemplar_size, self.instance_size, self._min_side)
         search = np.stack([
             image_tensor(crop_image(image, cx, cy, sw * s, sh * s, self.instance_size))
             for s in self.locator.scales
         ])
         height, width = image.shape[:2]
-        location = self.locator.locate(search, (cx, cy), (w, h), (sw, sh), sensor_size=(width, height))
+        location = self.locator.locate(search, (cx, cy), (w, h), (sw, sh), sensor_size=(width, height),
+                                       size_log_offset=region_floor_log(w, h, self._min_side) - self._template_floor_log)
         (cx, cy), (w, h) = location.center, location.target_size
         self._state = (cx, cy, w, h)
         return cx - w / 2, cy - h / 2, w, h
