@@ -243,18 +243,22 @@ class SiamEventTracker(EventTracker):
         self.num_held = 0
         return cx, cy, w, h
 
+    @property
+    def _min_region_side(self) -> float:
+        """``ModelConfig.min_region_frac`` of this sensor's longer side, in pixels."""
+        return self.model_config.min_region_frac * max(self._sensor)
+
     def _floor_log(self, w: float, h: float) -> float:
-        """How much (log) ``ModelConfig.min_region_frac`` enlarges the region of a ``w`` x ``h`` target."""
-        return region_floor_log(w, h, self.model_config.min_region_frac * max(self._sensor))
+        """How much (log) the region floor enlarges the region of a ``w`` x ``h`` target."""
+        return region_floor_log(w, h, self._min_region_side)
 
     def _target_region(self, w: float, h: float) -> tuple[float, float]:
         """The template region of a ``w`` x ``h`` target, floored as the weights were trained."""
-        return target_region_size(w, h, self.model_config.min_region_frac * max(self._sensor))
+        return target_region_size(w, h, self._min_region_side)
 
     def _search_region(self) -> tuple[float, float]:
         """The search region (at scale 1) of the current target, floored as the weights were trained."""
-        return search_region_size(*self._size, self.exemplar_size, self.instance_size,
-                                  self.model_config.min_region_frac * max(self._sensor))
+        return search_region_size(*self._size, self.exemplar_size, self.instance_size, self._min_region_side)
 
     def _move_to(self, box, t_us: int) -> tuple[float, float, float, float]:
         """The target state at the checked ``box``, clamped to the sensor, at time ``t_us``."""
