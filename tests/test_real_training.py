@@ -80,10 +80,12 @@ def test_search_reach_pairs_take_earlier_events_only_under_the_cap(split_dir):
                                       "search_reach_us": reach})
 
 
-def test_cached_edge_initialisation_equals_simulating_the_exact_region(split_dir):
+@pytest.mark.parametrize("min_region_frac", [0.0, 0.5])  # 0.5: the floor enlarges every region
+def test_cached_edge_initialisation_equals_simulating_the_exact_region(split_dir, min_region_frac):
     from siamevent.crops import crop_region_events
 
     config = tiny_config(split_dir, data_split="train", pairs={"edge_init": True, "min_events": 1})
+    config = config.replace(model=config.model.replace(min_region_frac=min_region_frac))
     sampler = PairSampler(config)
     track = sampler.source.track_for(0, 0, np.random.default_rng(0))
     row, exemplar = 3, config.model.exemplar_size
@@ -93,7 +95,7 @@ def test_cached_edge_initialisation_equals_simulating_the_exact_region(split_dir
     assert sampler._edge_events(track, row, frame, t_us) is cached  # simulated once per row
     rng = np.random.default_rng(5)
     for _ in range(4):
-        region = sampler._augmented_region(box, exemplar, False, rng)
+        region = sampler._augmented_region(track, box, exemplar, False, rng)
         direct = crop_region_events(_edge_init_events(frame, box, t_us, config.train.pairs.template_window_us,
                                                       region, exemplar), *region, exemplar)
         from_cache = crop_region_events(cached, *region, exemplar)
