@@ -17,16 +17,12 @@ from siamevent.models.siamese import normalize_crops
 from siamevent.training.checkpoint import load_model, save_checkpoint
 from siamevent.training.config import ModelConfig
 from siamevent.training.pairs import PairSampler, _edge_init_events
-from tests.test_training import ROW_US, tiny_config, write_sequence
+from tests.test_training import ROW_US, tiny_config, write_sequence, write_split
 
 
 @pytest.fixture(scope="module")
 def split_dir(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("split_dataset")
-    for k in range(3):
-        write_sequence(root / f"seq{k}", seed=10 + k)
-    (root / "splits.json").write_text(json.dumps({"train": ["seq0", "seq1"], "val": ["seq2"]}))
-    return root
+    return write_split(tmp_path_factory.mktemp("split_dataset"), seeds=(10, 11, 12), num_train=2)
 
 
 def test_dataset_split_selects_the_named_sequences_and_rejects_unknown_ones(split_dir, tmp_path):

@@ -3,7 +3,6 @@ it, the scale head's label under it, and the tracker's crops and size update wit
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
@@ -17,17 +16,13 @@ from siamevent.tracking.config import tracker_preset
 from siamevent.tracking.siamevent_tracker import SiamEventTracker
 from siamevent.training.pairs import PairSampler
 from test_tracker import HEIGHT, SMALL_MODEL, WIDTH, moving_square
-from test_training import ROW_US, tiny_config, write_sequence
+from test_training import ROW_US, tiny_config, write_split
 from test_training import WIDTH as SEQUENCE_WIDTH
 
 
 @pytest.fixture(scope="module")
 def split_dir(tmp_path_factory):
-    root = tmp_path_factory.mktemp("region_floor_split")
-    for k in range(2):
-        write_sequence(root / f"seq{k}", seed=40 + k)
-    (root / "splits.json").write_text(json.dumps({"train": ["seq0"], "val": ["seq1"]}))
-    return root
+    return write_split(tmp_path_factory.mktemp("region_floor_split"), seeds=(40, 41), num_train=1)
 
 
 def test_a_region_floor_enlarges_only_regions_below_it_and_keeps_their_aspect():

@@ -20,18 +20,14 @@ from siamevent.tracking.siamevent_tracker import SiamEventTracker
 from siamevent.training.checkpoint import load_model, save_checkpoint
 from siamevent.training.pairs import PairSampler, collate_pairs
 from test_tracker import SMALL_MODEL, moving_square
-from test_training import ROW_US, tiny_config, write_sequence
+from test_training import ROW_US, tiny_config, write_split
 
 HEAD_MODEL = SMALL_MODEL.replace(scale_head=True)
 
 
 @pytest.fixture(scope="module")
 def split_dir(tmp_path_factory):
-    root = tmp_path_factory.mktemp("scale_head_split")
-    for k in range(2):
-        write_sequence(root / f"seq{k}", seed=30 + k)
-    (root / "splits.json").write_text(json.dumps({"train": ["seq0"], "val": ["seq1"]}))
-    return root
+    return write_split(tmp_path_factory.mktemp("scale_head_split"), seeds=(30, 31), num_train=1)
 
 
 def test_depthwise_correlation_sums_to_the_response_and_shares_one_template():

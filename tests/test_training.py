@@ -64,6 +64,16 @@ def write_sequence(path: Path, seed: int) -> Sequence:
     return Sequence.create(path, stream, boxes, ts, {"source": "test"}, extra_writer=write_frames)
 
 
+def write_split(root: Path, seeds, num_train: int) -> Path:
+    """Sequences ``seq0`` ... (one per seed) under ``root``, the first ``num_train`` of them the
+    ``train`` split of its ``splits.json`` and the rest ``val``."""
+    names = [f"seq{k}" for k in range(len(seeds))]
+    for name, seed in zip(names, seeds):
+        write_sequence(root / name, seed=seed)
+    (root / "splits.json").write_text(json.dumps({"train": names[:num_train], "val": names[num_train:]}))
+    return root
+
+
 @pytest.fixture(scope="module")
 def dataset_dir(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("dataset")

@@ -58,15 +58,14 @@ class SiamFCFrameTracker(FrameTracker):
         self.locator = SiameseLocator(net, self.config, self.exemplar_size, self.instance_size)
         self._state = None
         self._min_side = 0.0
-        self._template_floor_log = 0.0
 
     def init_frame(self, image: np.ndarray, box) -> None:
         x, y, w, h = check_box(box)
         cx, cy = x + w / 2, y + h / 2
         self._min_side = self.min_region_frac * max(image.shape[:2])
         rw, rh = target_region_size(w, h, self._min_side)
-        self.locator.set_template(image_tensor(crop_image(image, cx, cy, rw, rh, self.exemplar_size)))
-        self._template_floor_log = region_floor_log(w, h, self._min_side)
+        self.locator.set_template(image_tensor(crop_image(image, cx, cy, rw, rh, self.exemplar_size)),
+                                  region_floor_log(w, h, self._min_side))
         self._state = (cx, cy, w, h)
 
     def place(self, box) -> None:
@@ -85,7 +84,7 @@ class SiamFCFrameTracker(FrameTracker):
         ])
         height, width = image.shape[:2]
         location = self.locator.locate(search, (cx, cy), (w, h), (sw, sh), sensor_size=(width, height),
-                                       size_log_offset=region_floor_log(w, h, self._min_side) - self._template_floor_log)
+                                       search_floor_log=region_floor_log(w, h, self._min_side))
         (cx, cy), (w, h) = location.center, location.target_size
         self._state = (cx, cy, w, h)
         return cx - w / 2, cy - h / 2, w, h

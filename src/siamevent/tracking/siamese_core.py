@@ -114,11 +114,16 @@ class SiameseLocator:
         self.scales = scale_factors(config.num_scales, config.scale_step)
         self.uses_scale_head = config.scale_head_lr > 0 and bool(getattr(self.branches, "has_scale_head", False))
         self._template = None
+        self._template_floor_log = 0.0
         self._window = None
         self._stride = None
 
-    def set_template(self, template: np.ndarray) -> None:
-        """Compute and keep the template features of a ``(C, E, E)`` or ``(1, C, E, E)`` tensor."""
+    def set_template(self, template: np.ndarray, floor_log: float = 0.0) -> None:
+        """Compute and keep the template features of a ``(C, E, E)`` or ``(1, C, E, E)`` tensor.
+
+        ``floor_log`` is the log factor by which the region floor (``ModelConfig.min_region_frac``,
+        ``geometry.region_floor_log``) enlarged the template's region; 0 without a floor.
+        """
         z = np.asarray(template, dtype=np.float32)
         if z.ndim == 3:
             z = z[None]
@@ -128,13 +133,17 @@ class SiameseLocator:
                 f"got {z.shape}"
             )
         self._template = self.branches.template(z)
+        self._template_floor_log = float(floor_log)
 
     def blend_template(self, template: np.ndarray, rate: float) -> None:
-        """Move the kept template features toward those of ``template`` by ``rate``."""
+        """Move the kept template features toward those of ``template`` by ``rate``.
+
+        The blend keeps the first template's floor factor: the floor only changes it for tiny targets.
+        """
         if self._template is None:
             raise TrackingError("set_template() must be called before blend_template()")
-        previous = self._template
-        self.set_template(template)
+        previous, floor_log = self._template, self._template_floor_log
+        self.set_template(template, floor_log)
         self._template = (1.0 - rate) * previous + rate * self._template
 
     @property
@@ -179,16 +188,17 @@ class SiameseLocator:
         target_size,
         search_size,
         sensor_size=None,
-        size_log_offset: float = 0.0,
+        search_floor_log: float = 0.0,
     ) -> Location:
         """One search step.
 
         ``search_tensors`` is ``(S, C, I, I)``; tensor ``i`` covers the region of
         size ``search_size * self.scales[i]`` (sensor pixels, per axis) centred on
         ``center``. ``sensor_size = (width, height)`` clamps the result; ``None``
-        leaves it unclamped. ``size_log_offset`` is added to the scale head's log size change
-        before ``scale_head_lr`` damps it: the search region's floor factor over the template's
-        (``ModelConfig.min_region_frac``), 0 without a floor.
+        leaves it unclamped. ``search_floor_log`` is the search region's log floor factor (as
+        ``set_template``'s ``floor_log``): under a floor the crops no longer scale with their box,
+        so the scale head's log size change gains it, less the template's, before
+        ``scale_head_lr`` damps it.
         """
         cfg = self.config
         raw, scale_maps = self._responses_and_scales(search_tensors)
@@ -220,7 +230,8 @@ class SiameseLocator:
         if scale_maps is not None:
             # the upsampled pixel's position on the response grid (cv2.resize's pixel-centre mapping)
             cell = (np.array([row, col]) + 0.5) / cfg.response_upsample - 0.5
-            size_change *= np.exp(cfg.scale_head_lr * (_bilinear(scale_maps[scale_index], *cell) + size_log_offset))
+            size_change *= np.exp(cfg.scale_head_lr * (_bilinear(scale_maps[scale_index], *cell)
+                                                   + search_floor_log - self._template_floor_log))
         w, h = np.asarray(target_size, dtype=np.float64) * size_change
         if sensor_size is not None:
             cx, cy, w, h = clamp_state(cx, cy, w, h, sensor_size, cfg.min_target_size)

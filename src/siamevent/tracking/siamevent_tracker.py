@@ -93,7 +93,6 @@ class SiamEventTracker(EventTracker):
         self._center = None
         self._size = None
         self._sensor = None
-        self._template_floor_log = 0.0
         self._t_last = None
         self._last_window = None  # (stream, t_from, t_to, events) of the last since_last window, for the reach
         #: None (template built at init), "none" (waiting for a window that shows the target)
@@ -203,7 +202,7 @@ class SiamEventTracker(EventTracker):
             return
         template = self.embed_regions(events, (cx, cy), [self._target_region(w, h)], self.exemplar_size,
                                       int(t0), int(t1))
-        self._set_template(template, w, h)
+        self.locator.set_template(template, self._floor_log(w, h))
 
     def _too_few_for_a_template(self, events: EventStream) -> bool:
         """The edge detector's rule (at most ``edge_ratio`` x the target region's area events in
@@ -219,12 +218,8 @@ class SiamEventTracker(EventTracker):
         height, width = frame.shape[:2]
         cx, cy, w, h = self._start(box, width, height, t_us)
         crop = crop_image(frame, cx, cy, *self._target_region(w, h), self.exemplar_size)
-        self._set_template(np.ascontiguousarray(np.moveaxis(crop, -1, 0), dtype=np.float32), w, h)
-
-    def _set_template(self, template: np.ndarray, w: float, h: float) -> None:
-        """Keep ``template``, the crop of a ``w`` x ``h`` target, and how much the region floor enlarged it."""
-        self.locator.set_template(template)
-        self._template_floor_log = self._floor_log(w, h)
+        self.locator.set_template(np.ascontiguousarray(np.moveaxis(crop, -1, 0), dtype=np.float32),
+                                  self._floor_log(w, h))
 
     def _start(self, box, width, height, t_us: int) -> tuple[float, float, float, float]:
         """Reset the state to the (clipped) ``box`` at ``t_us`` on a ``width`` x ``height`` sensor."""
@@ -301,13 +296,12 @@ class SiamEventTracker(EventTracker):
         events, t0 = self.cap_search_density(events, search_size, t0)
         tensors = self.search_tensors(events, search_size, t0, t_us)
         location = self.locator.locate(tensors, self._center, self._size, search_size, self._sensor,
-                                       size_log_offset=self._floor_log(*self._size) - self._template_floor_log)
+                                       search_floor_log=self._floor_log(*self._size))
         if self.config.min_peak_logit is not None and location.peak_score < self.config.min_peak_logit:
             self.num_held += 1
             return self.box
         self._center, self._size = location.center, location.target_size
         if self.config.template_update_rate > 0:
-            # the blend keeps the first template's floor factor: the floor only changes it for tiny targets
             template = self.embed_regions(events, self._center, [self._target_region(*self._size)],
                                           self.exemplar_size, t0, t_us)
             self.locator.blend_template(template, self.config.template_update_rate)
@@ -330,7 +324,7 @@ class SiamEventTracker(EventTracker):
             return self.box
         template = self.embed_regions(events, self._center, [self._target_region(*self._size)], self.exemplar_size,
                                       t0, t_us)
-        self._set_template(template, *self._size)
+        self.locator.set_template(template, self._floor_log(*self._size))
         self.deferred_template = "first_window"
         return self.box
 

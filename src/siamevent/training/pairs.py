@@ -444,7 +444,7 @@ def _floored_size_log_change(size_log_change, template_box, search_box, min_side
     Without a floor both crops scale with their box, so that ratio is the search box's size
     error. A floored region does not grow with its box, so the label gains the log factor the
     floor enlarged the search region by and loses the template's; the tracker adds the same
-    difference back (``SiameseLocator.locate``'s ``size_log_offset``).
+    difference back (``SiameseLocator.locate``'s ``search_floor_log``).
     """
     offset = region_floor_log(*template_box[2:4], min_side) - region_floor_log(*search_box[2:4], min_side)
     return size_log_change[0] + offset, size_log_change[1] + offset
