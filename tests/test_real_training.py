@@ -15,7 +15,7 @@ from siamevent.errors import ConfigError, SequenceError, TrainingDivergedError
 from siamevent.models import SiamEventNet
 from siamevent.models.siamese import normalize_crops
 from siamevent.training.checkpoint import load_model, save_checkpoint
-from siamevent.training.config import ModelConfig
+from siamevent.training.config import ExperimentConfig, ModelConfig
 from siamevent.training.pairs import PairSampler, _edge_init_events
 from tests.test_training import ROW_US, tiny_config, write_sequence, write_split
 
@@ -642,6 +642,33 @@ def test_negative_pairs_search_away_from_the_target_and_label_every_cell_backgro
     assert with_negative > positive_only  # the second map's centre peak is now a false alarm
     with pytest.raises(ConfigError, match="negative_fraction"):
         tiny_config(split_dir, pairs={"negative_fraction": 1.0})
+
+
+def test_other_target_negatives_search_another_sequences_target_at_its_own_interval(split_dir):
+    from siamevent.crops import crop_region_events
+
+    pairs = {"edge_init": False, "search_window_gt_interval": True, "max_gap_us": 10 * ROW_US, "min_events": 1,
+             "negative_fraction": 0.5, "negative_source": "other_target", "max_shift_px": 0.0, "max_stretch": 0.0}
+    sampler = PairSampler(tiny_config(split_dir, data_split="train", pairs=pairs))
+    dataset = Dataset(split_dir, split="train")
+    drawn = [sampler.pair(0, index) for index in range(16)]
+    negatives = [p for p in drawn if p.negative]
+    assert 0 < len(negatives) < len(drawn)
+    for pair in negatives:
+        other = next(s for s in dataset if s.path.name != pair.sequence)  # two train sequences: the other one
+        row = int(np.searchsorted(other.timestamps_us, pair.search_window[1]))
+        assert other.timestamps_us[row] == pair.search_window[1]  # the window ends at one of its GT rows
+        assert pair.search_window[0] == other.timestamps_us[row - 1]  # and is the interval before it
+        x, y, w, h = other.groundtruth[row]
+        assert pair.search.region[:2] == pytest.approx((x + w / 2.0, y + h / 2.0))  # centred on its target
+        expected = crop_region_events(other.events(), *pair.search.region, 127, t0=pair.search_window[0] + 1,
+                                      t1=pair.search_window[1])
+        np.testing.assert_array_equal(pair.search.t, expected.t)
+    background = PairSampler(tiny_config(split_dir, data_split="train", pairs={**pairs, "negative_fraction": 0.0}))
+    assert [p.sequence for p in drawn if not p.negative] == [
+        background.pair(0, i).sequence for i, p in enumerate(drawn) if not p.negative]
+    with pytest.raises(ConfigError, match="negative_source"):
+        ExperimentConfig().replace(train={"pairs": {"negative_source": "other_target"}})
 
 
 def test_a_negative_region_never_overlaps_the_target():

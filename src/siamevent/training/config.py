@@ -120,6 +120,11 @@ class PairConfig(StrictConfig):
     #: not hold the target (same window), with every response cell labelled background
     #: (DaSiamRPN's distractor-aware training); 0 = off
     negative_fraction: float = 0.0
+    #: where a negative pair's search region lies: "background" (on the template's sequence,
+    #: away from its target) or "other_target" (centred on the target of another sequence of
+    #: the dataset, at a GT row of its own: an object the network must not take for this one,
+    #: DaSiamRPN's semantic negatives; needs ``TrainConfig.source="dataset"``)
+    negative_source: Literal["background", "other_target"] = "background"
     #: (scale head) cut each search region for a wrong target size, as a tracker whose size
     #: lags the target's does: the log of the common size error is drawn from
     #: U(-size_jitter, size_jitter) and an aspect error from a third of that, and the scale
@@ -261,6 +266,9 @@ class TrainConfig(StrictConfig):
             raise ConfigError("TrainConfig.source='dataset' needs data_dir (CLI: --data DIR)")
         if not 0.0 <= self.procedural_fraction <= 1.0:
             raise ConfigError(f"TrainConfig.procedural_fraction={self.procedural_fraction} must lie in [0, 1]")
+        if self.pairs.negative_source == "other_target" and self.source != "dataset":
+            raise ConfigError("TrainConfig.pairs.negative_source='other_target' takes negatives from other "
+                              "sequences of a dataset; it needs source='dataset' (CLI: --data DIR)")
         if self.procedural_fraction and self.source != "dataset":
             raise ConfigError("TrainConfig.procedural_fraction mixes procedural pairs into a dataset; "
                               "it needs source='dataset' (CLI: --data DIR)")

@@ -171,6 +171,11 @@ class DatasetSource:
     def track_for(self, epoch: int, index: int, rng: np.random.Generator) -> Track:
         return self.track(int(rng.integers(len(self.dataset))))
 
+    def other_track(self, track: Track, rng: np.random.Generator) -> Track | None:
+        """A sequence of the dataset other than ``track``'s, drawn at random; None when there is none."""
+        others = [key for key, path in enumerate(self.dataset.sequence_dirs) if path.name != track.name]
+        return self.track(others[int(rng.integers(len(others)))]) if others else None
+
     def _frame_files(self, sequence) -> _FrameFiles:
         """Decoded frames, shared by sequences simulated from one video with other simulator settings
         (experiments/combine_datasets.py): their frames are the same images, held once."""
@@ -209,6 +214,9 @@ class MixedSource:
     def track_for(self, epoch: int, index: int, rng: np.random.Generator) -> Track:
         source = self.generator if rng.random() < self.procedural_fraction else self.real
         return source.track_for(epoch, index, rng)
+
+    def other_track(self, track: Track, rng: np.random.Generator) -> Track | None:
+        return self.real.other_track(track, rng)
 
 
 def make_source(config: ExperimentConfig):
@@ -312,23 +320,31 @@ class PairSampler:
             size_log_change = _floored_size_log_change(size_log_change, track.boxes[template_row], search_box,
                                                        self._min_region_side(track))
         x_region = self._augmented_region(track, search_box, instance, True, rng)
-        negative = False
+        negative, searched = False, track
         if self.pairs.negative_fraction > 0 and rng.random() < self.pairs.negative_fraction:
-            away = _region_without(track.boxes[search_row], x_region, track.events.width, track.events.height, rng)
-            if away is not None:
-                x_region, negative = away, True
-        t2, t4 = int(track.timestamps_us[template_row]), int(track.timestamps_us[search_row])
+            if self.pairs.negative_source == "other_target":
+                foreign = self._other_target(track, rng)
+                if foreign is not None:
+                    searched, search_row = foreign
+                    x_region = self._augmented_region(searched, searched.boxes[search_row], instance, True, rng)
+                    negative = True
+            else:
+                away = _region_without(track.boxes[search_row], x_region, track.events.width,
+                                       track.events.height, rng)
+                if away is not None:
+                    x_region, negative = away, True
+        t2, t4 = int(track.timestamps_us[template_row]), int(searched.timestamps_us[search_row])
         z_window = (t2 - self.pairs.template_window_us, t2)
         if self.pairs.search_window_gt_interval:
             # The tracker's update at row k sees (t_{k-1}, t_k] and normalises time over it.
-            x_window = (int(track.timestamps_us[search_row - 1]), t4)
+            x_window = (int(searched.timestamps_us[search_row - 1]), t4)
             search_from = x_window[0] + 1
         else:
             x_window = (t4 - search_us, t4)
             search_from = x_window[0]
         if self.model.representation == "frames":
             template = _image_crop(track.frame(template_row), z_region, exemplar)
-            search = _image_crop(track.frame(search_row), x_region, instance)
+            search = _image_crop(searched.frame(search_row), x_region, instance)
         else:
             # The coin is drawn only when the option is on, so runs without it draw the same pairs.
             edge_init = self.pairs.edge_init and not (
@@ -341,18 +357,26 @@ class PairSampler:
                 template = crop_region_events(edges, *z_region, exemplar)
             else:
                 template = crop_region_events(track.events, *z_region, exemplar, t0=z_window[0], t1=t2)
-            search = crop_region_events(track.events, *x_region, instance, t0=search_from, t1=t4)
-            search, x_window = self._reach_back(track, search, x_region, x_window)
+            search = crop_region_events(searched.events, *x_region, instance, t0=search_from, t1=t4)
+            search, x_window = self._reach_back(searched, search, x_region, x_window)
             search, x_window = self._cap_density(search, x_window)
             if self.pairs.motion_compensation:
                 search = compensate_motion(search, x_window[1])
             if self.distill:
                 return TrainingPair(template, search, z_window, x_window, track.name,
                                     template_image=_image_crop(track.frame(template_row), z_region, exemplar),
-                                    search_image=_image_crop(track.frame(search_row), x_region, instance),
+                                    search_image=_image_crop(searched.frame(search_row), x_region, instance),
                                     negative=negative, size_log_change=size_log_change)
         return TrainingPair(template, search, z_window, x_window, track.name, negative=negative,
                             size_log_change=size_log_change)
+
+    def _other_target(self, track: Track, rng: np.random.Generator) -> tuple[Track, int] | None:
+        """Another sequence and one of its GT rows with a valid box and interval before it, or None."""
+        other = self.source.other_track(track, rng)
+        rows = None if other is None else other.valid_rows[other.valid_rows >= 1]
+        if rows is None or not len(rows):
+            return None
+        return other, int(rows[rng.integers(len(rows))])
 
     def precompute_edge_init(self, track: Track) -> None:
         """Simulate the edge initialisation of every valid row of ``track`` now (``precompute_edge_init``)."""
