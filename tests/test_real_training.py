@@ -202,10 +202,14 @@ def test_a_frames_template_branch_is_trained_frozen_and_tracks_from_the_first_fr
     assert not torch.equal(net.backbone.conv1[0].weight, frames_net.backbone.conv1[0].weight.mean(1, keepdim=True)
                            .expand_as(net.backbone.conv1[0].weight) * 3 / 2)  # the search branch learned
 
-    tracker = SiamEventTracker(net, saved.model, tracker_preset("fast"))
+    tracker = SiamEventTracker(net, saved.model, tracker_preset("fast", template_update_rate=0.5))
     sequence = Sequence(split_dir / "seq2")
+    first = SiamEventTracker(net, saved.model, tracker_preset("fast", template_update_rate=0.5))
+    first.init_sequence(sequence, sequence.events(), sequence.init_box, int(sequence.timestamps_us[0]))
     result = tracker.track_sequence(sequence)
     assert result.info["template"] == "frame" and np.isfinite(result.boxes).all()
+    assert tracker.num_updates > tracker.num_skipped  # located updates, and the frame's template stayed:
+    torch.testing.assert_close(tracker.locator._template, first.locator._template)
     with pytest.raises(TrackingError, match="first frame"):
         tracker.init(sequence.events(), sequence.init_box, int(sequence.timestamps_us[0]))
     with pytest.raises(ConfigError, match="template_input"):

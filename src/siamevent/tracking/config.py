@@ -154,8 +154,10 @@ _PRESETS = {
     # 300 ms for the search (small or slow targets; chosen on `val`, docs/results.md, "Session 11").
     # The shipped network's scale head moves the size by 5 % of its estimate per update (chosen on
     # `val`, docs/results.md, "Session 21"); a network without the head keeps its first size.
+    # The template moves 1 % of the way toward each located update's target region (chosen on `val`
+    # with the shipped weights, docs/results.md, "Session 24").
     "fast": {"num_scales": 1, "max_search_density": 0.15, "window_influence": 0.22, "search_reach_us": 300_000,
-             "scale_head_lr": 0.05},
+             "scale_head_lr": 0.05, "template_update_rate": 0.01},
 }
 
 TRACKER_PRESETS = tuple(_PRESETS)

@@ -17,7 +17,8 @@ events in ``(t_0 - template_window_us, t_0]``, or, when those do not show the ta
 (an event file or a live stream tracked from its first event), from the first update's
 window that does (the box stays put until then); weights with a frames template
 (``ModelConfig.template_input="frames"``) take the first frame's crop instead.
-``template_update_rate`` then blends it toward each located update's target region.
+``template_update_rate`` then blends an event template toward each located update's target
+region (a frames template stays as taken: the updates have no frame).
 
 Robustness (each covered by tests/test_tracker.py):
 
@@ -301,7 +302,8 @@ class SiamEventTracker(EventTracker):
             self.num_held += 1
             return self.box
         self._center, self._size = location.center, location.target_size
-        if self.config.template_update_rate > 0:
+        # A frames template's branch takes image crops, and an update has only events: it stays.
+        if self.config.template_update_rate > 0 and not self.frames_template:
             template = self.embed_regions(events, self._center, [self._target_region(*self._size)],
                                           self.exemplar_size, t0, t_us)
             self.locator.blend_template(template, self.config.template_update_rate)
