@@ -18,7 +18,7 @@ import sys
 import numpy as np
 
 from siamevent.data.sequence import Dataset
-from siamevent.evaluation.metrics import iou
+from siamevent.evaluation.metrics import iou, valid_rows
 from siamevent.tracking.siamevent_tracker import SiamEventTracker
 
 
@@ -34,15 +34,11 @@ def peaks_and_overlaps(tracker: SiamEventTracker, sequence) -> tuple[np.ndarray,
 
     tracker.locator.locate = recording
     result = tracker.track_sequence(sequence)
-    rows = {int(t): k for k, t in enumerate(sequence.timestamps_us)}
-    peaks, overlaps = [], []
-    for t_us, peak in located.items():
-        k = rows[t_us]
-        truth = sequence.groundtruth[k]
-        if np.all(np.isfinite(truth)) and np.all(truth[2:] > 0):
-            peaks.append(peak)
-            overlaps.append(float(iou(np.asarray(result.boxes[k])[None], truth[None])[0]))
-    return np.asarray(peaks), np.asarray(overlaps)
+    row_of = {int(t): k for k, t in enumerate(sequence.timestamps_us)}
+    rows = np.array([row_of[t_us] for t_us in located], dtype=int)
+    peaks = np.fromiter(located.values(), dtype=np.float64, count=len(located))
+    counted = valid_rows(sequence.groundtruth)[rows]
+    return peaks[counted], iou(result.boxes, sequence.groundtruth)[rows[counted]]
 
 
 def quartiles(values: np.ndarray) -> str:

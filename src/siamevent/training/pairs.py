@@ -373,10 +373,10 @@ class PairSampler:
     def _other_target(self, track: Track, rng: np.random.Generator) -> tuple[Track, int] | None:
         """Another sequence and one of its GT rows with a valid box and interval before it, or None."""
         other = self.source.other_track(track, rng)
-        rows = None if other is None else other.valid_rows[other.valid_rows >= 1]
-        if rows is None or not len(rows):
+        if other is None:
             return None
-        return other, int(rows[rng.integers(len(rows))])
+        rows = other.valid_rows[other.valid_rows >= 1]
+        return (other, int(rows[rng.integers(len(rows))])) if len(rows) else None
 
     def precompute_edge_init(self, track: Track) -> None:
         """Simulate the edge initialisation of every valid row of ``track`` now (``precompute_edge_init``)."""
