@@ -354,6 +354,27 @@ def test_template_update_blends_features_of_the_located_target(square):
         tracker_preset("fast", template_update_rate=1.5)
 
 
+def test_an_anchored_template_keeps_its_share_of_the_init_template_over_updates(square):
+    stream, boxes, ts = square
+    free, anchored = make_tracker(template_update_rate=0.25), make_tracker(template_update_rate=0.25,
+                                                                           template_anchor=0.6)
+    for tracker in (free, anchored):
+        tracker.init(tracker.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+    initial = anchored.locator._template.clone()
+    window = anchored.window(stream, int(ts[0]), int(ts[1]))
+    assert anchored.update(window, int(ts[1])) == free.update(window, int(ts[1]))  # same template, same search
+    torch.testing.assert_close(anchored.locator._blended_template, free.locator._template)
+    torch.testing.assert_close(anchored.locator._template, 0.6 * initial + 0.4 * free.locator._template)
+    window = anchored.window(stream, int(ts[1]), int(ts[2]))
+    anchored.update(window, int(ts[2]))
+    assert anchored.num_skipped == 0
+    blended = anchored.locator._blended_template
+    torch.testing.assert_close(anchored.locator._template, 0.6 * initial + 0.4 * blended)
+    assert not torch.allclose(blended, initial)
+    with pytest.raises(ConfigError, match="template_anchor"):
+        tracker_preset("fast", template_anchor=-0.1)
+
+
 # ------------------------------------------------------------------ tracking and robustness
 def test_track_yields_one_finite_box_per_timestamp(square):
     stream, boxes, ts = square

@@ -78,6 +78,11 @@ class TrackerConfig(StrictConfig):
     #: init template, as SiamFC and the paper do). The edge-initialisation template sees
     #: a sub-pixel sweep; the updates see real motion, so their events look different
     template_update_rate: float = 0.0
+    #: with ``template_update_rate``: the share of the init template in the template the search
+    #: uses, z_used = anchor z_0 + (1 - anchor) z, so no run of updates can move it further than
+    #: ``1 - anchor`` of the way from the first template (drift onto the background or a
+    #: distractor is what the update risks). 0 uses the blended template alone
+    template_anchor: float = 0.0
     window_duration_us: int = 20_000
     window_event_count: int = 20_000
     #: the template's time window; 20 ms, like the training pairs' ``PairConfig.template_window_us``
@@ -120,6 +125,8 @@ class TrackerConfig(StrictConfig):
             raise ConfigError(
                 f"TrackerConfig.template_update_rate must be in [0, 1], got {self.template_update_rate}"
             )
+        if not 0.0 <= self.template_anchor <= 1.0:
+            raise ConfigError(f"TrackerConfig.template_anchor must be in [0, 1], got {self.template_anchor}")
         if not self.edge_init_min_shift_px >= 0:
             raise ConfigError(
                 f"TrackerConfig.edge_init_min_shift_px must be >= 0, got {self.edge_init_min_shift_px}"

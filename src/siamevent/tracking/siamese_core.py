@@ -113,7 +113,7 @@ class SiameseLocator:
         self.instance_size = int(instance_size)
         self.scales = scale_factors(config.num_scales, config.scale_step)
         self.uses_scale_head = config.scale_head_lr > 0 and bool(getattr(self.branches, "has_scale_head", False))
-        self._template = None
+        self._template = self._first_template = self._blended_template = None
         self._template_floor_log = 0.0
         self._window = None
         self._stride = None
@@ -124,6 +124,23 @@ class SiameseLocator:
         ``floor_log`` is the log factor by which the region floor (``ModelConfig.min_region_frac``,
         ``geometry.region_floor_log``) enlarged the template's region; 0 without a floor.
         """
+        self._template = self._first_template = self._blended_template = self._template_features(template)
+        self._template_floor_log = float(floor_log)
+
+    def blend_template(self, template: np.ndarray, rate: float) -> None:
+        """Move the kept template features toward those of ``template`` by ``rate``.
+
+        The search then uses ``anchor z_0 + (1 - anchor) z`` (``TrackerConfig.template_anchor``,
+        ``z_0`` the template of :meth:`set_template`). The blend keeps the first template's floor
+        factor: the floor only changes it for tiny targets.
+        """
+        if self._template is None:
+            raise TrackingError("set_template() must be called before blend_template()")
+        self._blended_template = (1.0 - rate) * self._blended_template + rate * self._template_features(template)
+        anchor = self.config.template_anchor
+        self._template = anchor * self._first_template + (1.0 - anchor) * self._blended_template
+
+    def _template_features(self, template: np.ndarray):
         z = np.asarray(template, dtype=np.float32)
         if z.ndim == 3:
             z = z[None]
@@ -132,19 +149,7 @@ class SiameseLocator:
                 f"template tensor must have shape (1, C, {self.exemplar_size}, {self.exemplar_size}), "
                 f"got {z.shape}"
             )
-        self._template = self.branches.template(z)
-        self._template_floor_log = float(floor_log)
-
-    def blend_template(self, template: np.ndarray, rate: float) -> None:
-        """Move the kept template features toward those of ``template`` by ``rate``.
-
-        The blend keeps the first template's floor factor: the floor only changes it for tiny targets.
-        """
-        if self._template is None:
-            raise TrackingError("set_template() must be called before blend_template()")
-        previous, floor_log = self._template, self._template_floor_log
-        self.set_template(template, floor_log)
-        self._template = (1.0 - rate) * previous + rate * self._template
+        return self.branches.template(z)
 
     @property
     def has_template(self) -> bool:
