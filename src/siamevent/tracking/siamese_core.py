@@ -138,7 +138,8 @@ class SiameseLocator:
             raise TrackingError("set_template() must be called before blend_template()")
         self._blended_template = (1.0 - rate) * self._blended_template + rate * self._template_features(template)
         anchor = self.config.template_anchor
-        self._template = anchor * self._first_template + (1.0 - anchor) * self._blended_template
+        self._template = (anchor * self._first_template + (1.0 - anchor) * self._blended_template if anchor
+                          else self._blended_template)
 
     def _template_features(self, template: np.ndarray):
         z = np.asarray(template, dtype=np.float32)
