@@ -611,6 +611,45 @@ def test_flip_and_search_event_dropout_augment_pairs_and_nothing_else(split_dir)
         tiny_config(split_dir, pairs={"flip_prob": 1.5})
 
 
+def test_vertical_flip_and_time_reversal_augment_pairs_and_nothing_else(split_dir):
+    from siamevent.training.pairs import collate_pairs
+    from siamevent.training.trainer import PairForward
+
+    pairs = {"edge_init": False, "search_window_gt_interval": True, "max_gap_us": 10 * ROW_US, "min_events": 5}
+    plain = PairSampler(tiny_config(split_dir, data_split="train", pairs=pairs))
+    augmented = PairSampler(tiny_config(split_dir, data_split="train",
+                                        pairs={**pairs, "vflip_prob": 1.0, "time_reversal_prob": 1.0}))
+    for index in range(6):
+        a, b = plain.pair(0, index), augmented.pair(0, index)
+        assert not a.flip_vertical and b.flip_vertical and not b.flip
+        assert (a.sequence, a.search_window, a.template_window) == (b.sequence, b.search_window, b.template_window)
+        for crop, reversed_crop, (t0, t1) in ((a.template, b.template, a.template_window),
+                                              (a.search, b.search, a.search_window)):
+            # the same events, last first, polarity inverted and time mirrored inside the window
+            np.testing.assert_array_equal(reversed_crop.x, crop.x[::-1])
+            np.testing.assert_array_equal(reversed_crop.y, crop.y[::-1])
+            np.testing.assert_array_equal(reversed_crop.p, 1 - crop.p[::-1])
+            np.testing.assert_array_equal(reversed_crop.t, t0 + t1 - crop.t[::-1])
+            assert np.all(np.diff(reversed_crop.t) >= 0) and t0 <= reversed_crop.t.min() <= reversed_crop.t.max() <= t1
+    batch = collate_pairs([augmented.pair(0, i) for i in range(2)])
+    assert batch["vertical_flips"] == [True, True] and batch["flips"] == [False, False]
+    net = SiamEventNet(augmented.config.model).eval()
+    z = net.embed_crops(batch["template"], net.config.exemplar_size, batch["template_windows"])
+    x = net.embed_crops(batch["search"], net.config.instance_size, batch["search_windows"])
+    torch.testing.assert_close(PairForward(net).eval()(batch), net(z.flip(-2), x.flip(-2)))
+    # half the pairs, drawn after everything else: the other pairs are those of a run without it
+    half = PairSampler(tiny_config(split_dir, data_split="train", pairs={**pairs, "time_reversal_prob": 0.5}))
+    reversed_count = 0
+    for index in range(12):
+        a, c = plain.pair(0, index), half.pair(0, index)
+        assert a.search_window == c.search_window
+        reversed_count += not np.array_equal(a.search.p, c.search.p)
+    assert 0 < reversed_count < 12
+    for name in ("vflip_prob", "time_reversal_prob"):
+        with pytest.raises(ConfigError, match=name):
+            tiny_config(split_dir, pairs={name: -0.1})
+
+
 def test_event_template_fraction_takes_the_template_from_the_events_and_leaves_the_rest(split_dir):
     pairs = {"edge_init": True, "search_window_gt_interval": True, "max_gap_us": 10 * ROW_US, "min_events": 1}
     edge = PairSampler(tiny_config(split_dir, data_split="train", pairs=pairs))

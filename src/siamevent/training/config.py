@@ -116,6 +116,13 @@ class PairConfig(StrictConfig):
     search_event_dropout: float = 0.0
     #: (augmentation) probability that a pair's two crops are mirrored left-right together
     flip_prob: float = 0.0
+    #: (augmentation) probability that a pair's two crops are mirrored top-bottom together (the
+    #: aerial videos have no up; drawn after the left-right flip, independently of it)
+    vflip_prob: float = 0.0
+    #: (augmentation) probability that a pair's events are those of the video played backwards:
+    #: in each crop every event's polarity is inverted and its time mirrored within its window,
+    #: the events a brightness change makes when it runs the other way
+    time_reversal_prob: float = 0.0
     #: fraction of negative pairs: the search region, of the same size, centred where it does
     #: not hold the target (same window), with every response cell labelled background
     #: (DaSiamRPN's distractor-aware training); 0 = off
@@ -157,8 +164,9 @@ class PairConfig(StrictConfig):
             raise ConfigError(f"PairConfig.event_template_fraction={self.event_template_fraction} must lie in [0, 1]")
         if not 0.0 <= self.search_event_dropout < 1.0:
             raise ConfigError(f"PairConfig.search_event_dropout={self.search_event_dropout} must lie in [0, 1)")
-        if not 0.0 <= self.flip_prob <= 1.0:
-            raise ConfigError(f"PairConfig.flip_prob={self.flip_prob} must lie in [0, 1]")
+        for name in ("flip_prob", "vflip_prob", "time_reversal_prob"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"PairConfig.{name}={getattr(self, name)} must lie in [0, 1]")
         if not 0.0 <= self.size_jitter <= MAX_SIZE_JITTER:
             raise ConfigError(f"PairConfig.size_jitter={self.size_jitter} must lie in [0, {MAX_SIZE_JITTER}]")
         if not 0.0 <= self.negative_fraction < 1.0:

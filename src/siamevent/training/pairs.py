@@ -52,6 +52,8 @@ class TrainingPair:
     search_image: np.ndarray | None = None
     #: (augmentation) mirror both crops left-right once embedded (``PairConfig.flip_prob``)
     flip: bool = False
+    #: (augmentation) mirror both crops top-bottom once embedded (``PairConfig.vflip_prob``)
+    flip_vertical: bool = False
     #: the search region does not hold the target: every response cell is background
     #: (``PairConfig.negative_fraction``)
     negative: bool = False
@@ -435,8 +437,8 @@ class PairSampler:
         return kept, (max(int(kept.t[0]) - 1, window[0]), window[1])
 
     def _augment(self, pair: TrainingPair, rng: np.random.Generator) -> TrainingPair:
-        """Search-event dropout and the left-right flip; drawn after everything else, so that
-        without them every pair is what it was before they existed."""
+        """Search-event dropout, the flips and time reversal; drawn after everything else, and
+        each only when on, so that without them every pair is what it was before they existed."""
         dropout = self.pairs.search_event_dropout
         if dropout > 0 and isinstance(pair.search, RegionEvents) and len(pair.search):
             kept = rng.random(len(pair.search)) >= rng.uniform(0.0, dropout)
@@ -445,11 +447,28 @@ class PairSampler:
                 search, x=search.x[kept], y=search.y[kept], t=search.t[kept], p=search.p[kept]))
         if self.pairs.flip_prob > 0 and rng.random() < self.pairs.flip_prob:
             pair = dataclasses.replace(pair, flip=True)
+        if self.pairs.vflip_prob > 0 and rng.random() < self.pairs.vflip_prob:
+            pair = dataclasses.replace(pair, flip_vertical=True)
+        if self.pairs.time_reversal_prob > 0 and rng.random() < self.pairs.time_reversal_prob:
+            pair = dataclasses.replace(pair, template=_time_reversed(pair.template, pair.template_window),
+                                       search=_time_reversed(pair.search, pair.search_window))
         return pair
 
     def _enough_events(self, pair: TrainingPair) -> bool:
         regions = [crop for crop in (pair.template, pair.search) if isinstance(crop, RegionEvents)]
         return all(len(crop) >= self.pairs.min_events for crop in regions)
+
+
+def _time_reversed(crop, window: tuple[int, int]):
+    """The events of ``crop`` (a ``RegionEvents``; a frame crop is returned as it is) as the video
+    played backwards makes them: polarity inverted, time mirrored within ``[t0, t1]``, order
+    reversed so that time still rises."""
+    if not isinstance(crop, RegionEvents):
+        return crop
+    t0, t1 = window
+    return dataclasses.replace(crop, x=crop.x[::-1].copy(), y=crop.y[::-1].copy(),
+                               t=(t0 + t1 - crop.t[::-1]).astype(crop.t.dtype),
+                               p=(1 - crop.p[::-1]).astype(crop.p.dtype))
 
 
 def _mis_sized(box, jitter: float, rng: np.random.Generator):
@@ -528,6 +547,7 @@ def collate_pairs(pairs: list[TrainingPair]) -> dict:
         "search_windows": [p.search_window for p in pairs],
         "sequences": [p.sequence for p in pairs],
         "flips": [p.flip for p in pairs],
+        "vertical_flips": [p.flip_vertical for p in pairs],
         "negatives": [p.negative for p in pairs],
         "size_log_changes": torch.tensor([p.size_log_change for p in pairs], dtype=torch.float32),
     }

@@ -110,8 +110,8 @@ class PairForward(nn.Module):
             x = batch["search"].to(device)
         else:
             x = net.embed_crops(batch["search"], config.instance_size, batch["search_windows"])
-        flips = batch.get("flips")
-        z, x = _mirrored(z, flips), _mirrored(x, flips)
+        flips = batch.get("flips"), batch.get("vertical_flips")
+        z, x = _mirrored(z, *flips), _mirrored(x, *flips)
         if self.teacher is None and net.scale_head is None:
             return net(z, x)
         zf, xf = net.template_features(z), net.features(x)
@@ -123,8 +123,8 @@ class PairForward(nn.Module):
             return responses, terms
         device = zf.device
         with torch.no_grad():
-            teacher_z = self.teacher.features(_mirrored(batch["template_image"].to(device), flips))
-            teacher_x = self.teacher.features(_mirrored(batch["search_image"].to(device), flips))
+            teacher_z = self.teacher.features(_mirrored(batch["template_image"].to(device), *flips))
+            teacher_x = self.teacher.features(_mirrored(batch["search_image"].to(device), *flips))
 
         def features_term() -> torch.Tensor:
             return 0.5 * (feature_distillation_loss(zf, teacher_z) + feature_distillation_loss(xf, teacher_x))
@@ -154,12 +154,14 @@ def _freeze(net: nn.Module, names: tuple[str, ...]) -> None:
         raise ConfigError(f"train.frozen_layers={list(names)} freezes the whole network; nothing is left to train")
 
 
-def _mirrored(crops: torch.Tensor, flips) -> torch.Tensor:
-    """``crops`` with the samples whose flag in ``flips`` is set mirrored left-right."""
-    if not flips or not any(flips):
-        return crops
-    mask = torch.tensor(flips, device=crops.device).view(-1, 1, 1, 1)
-    return torch.where(mask, crops.flip(-1), crops)
+def _mirrored(crops: torch.Tensor, flips, vertical_flips=None) -> torch.Tensor:
+    """``crops`` with the samples whose flag in ``flips`` is set mirrored left-right, and those
+    whose flag in ``vertical_flips`` is set mirrored top-bottom."""
+    for flags, axis in ((flips, -1), (vertical_flips, -2)):
+        if flags and any(flags):
+            mask = torch.tensor(flags, device=crops.device).view(-1, 1, 1, 1)
+            crops = torch.where(mask, crops.flip(axis), crops)
+    return crops
 
 
 def load_teacher(config: ExperimentConfig, device) -> nn.Module | None:
