@@ -7,7 +7,7 @@ import onnx
 import pytest
 import torch
 
-from siamevent.errors import CheckpointError
+from siamevent.errors import CheckpointError, TrackingError
 from siamevent.models import SiamEventNet
 from siamevent.tracking.config import tracker_preset
 from siamevent.tracking.onnx_backend import OnnxBranches, export_onnx
@@ -47,16 +47,39 @@ def test_onnxruntime_responses_match_torch(tmp_path, net):
         got = onnx_branches.responses(onnx_branches.template(z), x)
         assert got.shape == expected.shape == (scales, 6, 6)
         np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-5)
+        # the search features the online filter learns from
+        _, _, expected_features = torch_branches.responses_scales_and_features(torch_branches.template(z), x, False)
+        _, _, features = onnx_branches.responses_scales_and_features(onnx_branches.template(z), x, False)
+        assert features.shape == expected_features.shape and features.shape[0] == scales
+        np.testing.assert_allclose(features, expected_features, rtol=1e-4, atol=1e-5)
 
 
-def test_onnx_backend_tracks_like_torch(net):
+@pytest.mark.parametrize("online_filter_weight", [0.0, 0.5])
+def test_onnx_backend_tracks_like_torch(net, online_filter_weight):
     stream, boxes, ts = moving_square(num_steps=8)
-    config = tracker_preset("paper", edge_detector=False)
+    config = tracker_preset("paper", edge_detector=False, online_filter_weight=online_filter_weight)
     torch_boxes = [r[1] for r in SiamEventTracker(net, SMALL_MODEL, config).track(stream, boxes[0], ts)]
     onnx_tracker = SiamEventTracker(net, SMALL_MODEL, config.replace(backend="onnx"))
     assert isinstance(onnx_tracker.locator.branches, OnnxBranches)
     onnx_boxes = [r[1] for r in onnx_tracker.track(stream, boxes[0], ts)]
     np.testing.assert_allclose(onnx_boxes, torch_boxes, atol=0.05)
+
+
+def test_an_export_without_search_features_tracks_but_refuses_the_online_filter(tmp_path, net):
+    paths = export_onnx(net, SMALL_MODEL, tmp_path)
+    search = onnx.load(str(paths["search"]))
+    assert [o.name for o in search.graph.output] == ["response", "features"]
+    del search.graph.output[1]  # as graphs exported before the output existed
+    onnx.save(search, str(paths["search"]))
+    old = OnnxBranches.from_dir(tmp_path)
+    assert not old.has_features
+    stream, boxes, ts = moving_square(num_steps=4)
+    plain = SiamEventTracker(net, SMALL_MODEL, tracker_preset("paper", edge_detector=False), branches=old)
+    assert len(list(plain.track(stream, boxes[0], ts))) == len(ts)
+    filtered = SiamEventTracker(net, SMALL_MODEL, tracker_preset("paper", edge_detector=False,
+                                                                 online_filter_weight=0.5), branches=old)
+    with pytest.raises(TrackingError, match="no 'features' output.*export-onnx"):
+        list(filtered.track(stream, boxes[0], ts))
 
 
 def test_missing_graph_is_a_checkpoint_error(tmp_path):

@@ -375,6 +375,82 @@ def test_an_anchored_template_keeps_its_share_of_the_init_template_over_updates(
         tracker_preset("fast", template_anchor=-0.1)
 
 
+def test_the_online_correlation_filter_finds_its_sample_moved():
+    from siamevent.tracking.online_filter import OnlineCorrelationFilter
+
+    rng = np.random.default_rng(0)
+    sample = rng.normal(size=(8, 22, 22)).astype(np.float32)
+    online = OnlineCorrelationFilter(rate=0.5)
+    with pytest.raises(ValueError, match="no sample"):
+        online.response(sample, 17)
+    online.update(sample, (10.5, 10.5), (8.0, 8.0))  # feature cell 10.5 is response cell 8
+    for shift in ((0, 0), (2, -3), (-4, 1)):
+        response = online.response(np.roll(sample, shift, axis=(1, 2)), 17)
+        assert response.shape == (17, 17)
+        assert np.unravel_index(int(response.argmax()), response.shape) == (8 + shift[0], 8 + shift[1])
+    # a second sample at another place: the running average still finds both
+    other = rng.normal(size=(8, 22, 22)).astype(np.float32)
+    online.update(other, (8.5, 12.5), (8.0, 8.0))
+    assert online.samples == 2
+    for features, peak in ((sample, (8, 8)), (other, (6, 10))):
+        response = online.response(features, 17)
+        assert np.unravel_index(int(response.argmax()), response.shape) == peak
+
+
+class _FixedBranches:
+    """Branches whose responses and search features are set by the test, one update at a time."""
+
+    has_scale_head = False
+
+    def __init__(self):
+        self.response = self.features = None
+
+    def template(self, z):
+        return z
+
+    def responses(self, template, x):
+        return self.response[None]
+
+    def responses_scales_and_features(self, template, x, with_scales):
+        return self.response[None], None, self.features[None]
+
+
+def test_the_online_filter_learns_from_located_updates_and_moves_the_target_after_its_warm_up():
+    from siamevent.tracking.siamese_core import ONLINE_FILTER_WARMUP
+
+    branches = _FixedBranches()
+    locator = SiameseLocator(branches, tracker_preset("fast", window_influence=0.0, scale_head_lr=0.0,
+                                                      online_filter_weight=1.0), 127, 255)
+    locator.set_template(np.zeros((1, 127, 127), np.float32))
+    search = np.zeros((1, 1, 255, 255), np.float32)
+    rng = np.random.default_rng(1)
+    target = rng.normal(size=(4, 22, 22)).astype(np.float32)
+    centred = np.zeros((17, 17), np.float32)
+    centred[8, 8] = 1.0
+    branches.features = target
+    for _ in range(ONLINE_FILTER_WARMUP):  # the Siamese response alone places the target at the centre
+        branches.response = centred
+        location = locator.locate(search, (100.0, 100.0), (20.0, 20.0), (255.0, 255.0))
+        assert location.center == pytest.approx((100.0, 100.0), abs=0.5)
+    assert locator.online_filter.samples == ONLINE_FILTER_WARMUP
+    # now the Siamese peak is on a distractor; the features show the target 2 cells down, 3 left
+    distractor = np.zeros((17, 17), np.float32)
+    distractor[2, 14] = 1.0
+    branches.response, branches.features = distractor, np.roll(target, (2, -3), axis=(1, 2))
+    location = locator.locate(search, (100.0, 100.0), (20.0, 20.0), (255.0, 255.0))
+    stride = (255 - 127) / 16  # 8 instance pixels (here sensor pixels) per response cell
+    assert location.center == pytest.approx((100.0 - 3 * stride, 100.0 + 2 * stride), abs=1.0)
+    # without the filter the same update goes to the distractor
+    plain = SiameseLocator(branches, tracker_preset("fast", window_influence=0.0, scale_head_lr=0.0), 127, 255)
+    plain.set_template(np.zeros((1, 127, 127), np.float32))
+    assert plain.locate(search, (100.0, 100.0), (20.0, 20.0), (255.0, 255.0)).center == pytest.approx(
+        (100.0 + 6 * stride, 100.0 - 6 * stride), abs=1.0)
+    with pytest.raises(ConfigError, match="online_filter_weight"):
+        tracker_preset("fast", online_filter_weight=1.5)
+    with pytest.raises(ConfigError, match="online_filter_rate"):
+        tracker_preset("fast", online_filter_rate=0.0)
+
+
 # ------------------------------------------------------------------ tracking and robustness
 def test_track_yields_one_finite_box_per_timestamp(square):
     stream, boxes, ts = square

@@ -83,6 +83,12 @@ class TrackerConfig(StrictConfig):
     #: ``1 - anchor`` of the way from the first template (drift onto the background or a
     #: distractor is what the update risks). 0 uses the blended template alone
     template_anchor: float = 0.0
+    #: share of an online correlation filter's response in the winning scale's map
+    #: (:mod:`siamevent.tracking.online_filter`): a filter learnt on the search features of the
+    #: located updates, which learns what this video's background looks like; 0 = off (SiamFC)
+    online_filter_weight: float = 0.0
+    #: with ``online_filter_weight``: how far the filter moves toward each located update's sample
+    online_filter_rate: float = 0.02
     window_duration_us: int = 20_000
     window_event_count: int = 20_000
     #: the template's time window; 20 ms, like the training pairs' ``PairConfig.template_window_us``
@@ -125,6 +131,10 @@ class TrackerConfig(StrictConfig):
             raise ConfigError(
                 f"TrackerConfig.template_update_rate must be in [0, 1], got {self.template_update_rate}"
             )
+        if not 0.0 <= self.online_filter_weight <= 1.0:
+            raise ConfigError(f"TrackerConfig.online_filter_weight must be in [0, 1], got {self.online_filter_weight}")
+        if not 0.0 < self.online_filter_rate <= 1.0:
+            raise ConfigError(f"TrackerConfig.online_filter_rate must be in (0, 1], got {self.online_filter_rate}")
         if not 0.0 <= self.template_anchor <= 1.0:
             raise ConfigError(f"TrackerConfig.template_anchor must be in [0, 1], got {self.template_anchor}")
         if not self.edge_init_min_shift_px >= 0:

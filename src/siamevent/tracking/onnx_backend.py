@@ -5,8 +5,11 @@ constant baked into it (one export serves every target):
 
 * ``template.onnx``: ``z (1, C, E, E) -> zf`` (the backbone);
 * ``search.onnx``: ``x (S, C, I, I), zf -> response (S, 1, R, R)`` (the backbone,
-  then the cross-correlation head with ``zf`` as the convolution kernel), and with a
-  scale head also ``scales (S, 2, R, R)`` (:mod:`siamevent.models.scale_head`).
+  then the cross-correlation head with ``zf`` as the convolution kernel), with a
+  scale head also ``scales (S, 2, R, R)`` (:mod:`siamevent.models.scale_head`), and
+  ``features (S, K, F, F)``, the search backbone's output, which the online correlation
+  filter learns from (``TrackerConfig.online_filter_weight``; exports before session 26
+  lack it). onnxruntime runs only what the fetched outputs need.
 
 The batch axis of ``x`` is dynamic, so one export serves 1 or 3 scales. The
 event embedding stays outside the graphs: it is a scatter of a variable number
@@ -25,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from siamevent.errors import CheckpointError
+from siamevent.errors import CheckpointError, TrackingError
 from siamevent.io_utils import atomic_path, atomic_write_text
 
 TEMPLATE_FILE = "template.onnx"
@@ -53,8 +56,8 @@ def _graphs(net):
         def forward(self, x, zf):
             xf = self.net.features(x)
             if self.net.scale_head is None:
-                return self.net.correlate(zf, xf)
-            return self.net.correlate(zf, xf), self.net.scale_maps(zf, xf)
+                return self.net.correlate(zf, xf), xf
+            return self.net.correlate(zf, xf), self.net.scale_maps(zf, xf), xf
 
     return TemplateBranch().eval(), SearchBranch().eval()
 
@@ -70,7 +73,7 @@ def export_branches(net, model_config) -> tuple[bytes, bytes]:
     # (template batch 1, search batch > 1) is then the one recorded, and it is
     # valid for any number of scales.
     x = torch.zeros(2, channels, model_config.instance_size, model_config.instance_size)
-    outputs = ["response"] + (["scales"] if net.scale_head is not None else [])
+    outputs = ["response"] + (["scales"] if net.scale_head is not None else []) + ["features"]
     template_bytes, search_bytes = io.BytesIO(), io.BytesIO()
     with torch.no_grad(), warnings.catch_warnings():
         # The tracer warns about the head's batch-size test and about the legacy
@@ -140,8 +143,11 @@ class OnnxBranches:
     def __init__(self, template_model: bytes | Path, search_model: bytes | Path, num_threads: int = 0):
         self._template = _session(template_model, num_threads)
         self._search = _session(search_model, num_threads)
+        outputs = {output.name for output in self._search.get_outputs()}
         #: the search graph also gives the scale head's maps (an export of a network with one)
-        self.has_scale_head = len(self._search.get_outputs()) > 1
+        self.has_scale_head = "scales" in outputs
+        #: the search graph also gives the search features (exports since session 26)
+        self.has_features = "features" in outputs
 
     @classmethod
     def from_network(cls, net, model_config, num_threads: int = 0) -> "OnnxBranches":
@@ -170,8 +176,20 @@ class OnnxBranches:
         """``(S, R, R)`` responses and the scale head's ``(S, 2, R, R)`` maps (None without a head)."""
         return self._run(template_features, x, with_scales=self.has_scale_head)
 
-    def _run(self, template_features: np.ndarray, x: np.ndarray, with_scales: bool):
+    def responses_scales_and_features(self, template_features: np.ndarray, x: np.ndarray, with_scales: bool):
+        """As :meth:`responses_and_scales`, and the ``(S, K, F, F)`` search features."""
+        if not self.has_features:
+            raise TrackingError("this search.onnx has no 'features' output, which the online filter "
+                                "(online_filter_weight) needs: export it again with `siamevent export-onnx`, "
+                                "or use --tracker-set online_filter_weight=0")
+        return self._run(template_features, x, with_scales=with_scales and self.has_scale_head, with_features=True)
+
+    def _run(self, template_features: np.ndarray, x: np.ndarray, with_scales: bool, with_features: bool = False):
         # fetching the response alone leaves the scale head's nodes unrun
         feeds = {"x": np.ascontiguousarray(x, dtype=np.float32), "zf": template_features}
-        outputs = self._search.run(["response", "scales"] if with_scales else ["response"], feeds)
-        return outputs[0][:, 0], (outputs[1] if with_scales else None)
+        names = ["response"] + (["scales"] if with_scales else []) + (["features"] if with_features else [])
+        outputs = self._search.run(names, feeds)
+        scales = outputs[1] if with_scales else None
+        if with_features:
+            return outputs[0][:, 0], scales, outputs[-1]
+        return outputs[0][:, 0], scales

@@ -36,6 +36,10 @@ import numpy as np
 from siamevent.errors import TrackingError
 from siamevent.geometry import cosine_window, scale_factors
 from siamevent.tracking.config import TrackerConfig
+from siamevent.tracking.online_filter import OnlineCorrelationFilter
+
+#: located updates the online filter learns from before its response is used
+ONLINE_FILTER_WARMUP = 3
 
 
 class TorchBranches:
@@ -59,13 +63,19 @@ class TorchBranches:
         """``(S, R, R)`` responses and the scale head's ``(S, 2, R, R)`` maps (None without a head)."""
         return self._run(template_features, x, with_scales=self.has_scale_head)
 
-    def _run(self, template_features, x: np.ndarray, with_scales: bool):
+    def responses_scales_and_features(self, template_features, x: np.ndarray, with_scales: bool):
+        """As :meth:`responses_and_scales`, and the ``(S, C, F, F)`` search features."""
+        return self._run(template_features, x, with_scales=with_scales and self.has_scale_head, with_features=True)
+
+    def _run(self, template_features, x: np.ndarray, with_scales: bool, with_features: bool = False):
         torch = self._torch
         with torch.inference_mode():
             xf = self.net.features(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)))
             # A template batch of 1 is shared by every scale (siamevent.models.head).
             out = self.net.correlate(template_features, xf)
             scales = self.net.scale_maps(template_features, xf).numpy() if with_scales else None
+        if with_features:
+            return out[:, 0].numpy(), scales, xf.numpy()
         return out[:, 0].numpy(), scales
 
 
@@ -113,6 +123,10 @@ class SiameseLocator:
         self.instance_size = int(instance_size)
         self.scales = scale_factors(config.num_scales, config.scale_step)
         self.uses_scale_head = config.scale_head_lr > 0 and bool(getattr(self.branches, "has_scale_head", False))
+        if config.online_filter_weight > 0 and not hasattr(self.branches, "responses_scales_and_features"):
+            raise TrackingError(f"online_filter_weight needs the search features, which {type(self.branches).__name__} "
+                                "does not return; use --tracker-set online_filter_weight=0")
+        self.online_filter = None
         self._template = self._first_template = self._blended_template = None
         self._template_floor_log = 0.0
         self._window = None
@@ -126,6 +140,8 @@ class SiameseLocator:
         """
         self._template = self._first_template = self._blended_template = self._template_features(template)
         self._template_floor_log = float(floor_log)
+        if self.config.online_filter_weight > 0:
+            self.online_filter = OnlineCorrelationFilter(self.config.online_filter_rate)
 
     def blend_template(self, template: np.ndarray, rate: float) -> None:
         """Move the kept template features toward those of ``template`` by ``rate``.
@@ -160,7 +176,15 @@ class SiameseLocator:
         """Raw ``(S, R, R)`` response maps, one per scale, before any post-processing."""
         return self._responses_and_scales(search_tensors)[0]
 
-    def _responses_and_scales(self, search_tensors: np.ndarray):
+    def _responses_scales_features(self, search_tensors: np.ndarray):
+        """Responses, scale maps (or None) and, with an online filter, the search features (else None)."""
+        if self.online_filter is None:
+            return (*self._responses_and_scales(search_tensors), None)
+        self._check_search(search_tensors)
+        return self.branches.responses_scales_and_features(
+            self._template, np.asarray(search_tensors, dtype=np.float32), self.uses_scale_head)
+
+    def _check_search(self, search_tensors: np.ndarray) -> None:
         if self._template is None:
             raise TrackingError("set_template() must be called before locate()")
         x = np.asarray(search_tensors, dtype=np.float32)
@@ -170,6 +194,10 @@ class SiameseLocator:
                 f"search tensors must have shape ({expected[0]}, C, {expected[1]}, {expected[2]}) "
                 f"(one per scale), got {x.shape}"
             )
+
+    def _responses_and_scales(self, search_tensors: np.ndarray):
+        self._check_search(search_tensors)
+        x = np.asarray(search_tensors, dtype=np.float32)
         if self.uses_scale_head:
             return self.branches.responses_and_scales(self._template, x)
         return self.branches.responses(self._template, x), None
@@ -207,7 +235,7 @@ class SiameseLocator:
         ``scale_head_lr`` damps it.
         """
         cfg = self.config
-        raw, scale_maps = self._responses_and_scales(search_tensors)
+        raw, scale_maps, features = self._responses_scales_features(search_tensors)
         self._prepare(raw.shape[-1])
         upsampled_side = raw.shape[-1] * cfg.response_upsample
         maps = np.stack([
@@ -221,6 +249,8 @@ class SiameseLocator:
 
         response = maps[scale_index]
         peak_score = float(peaks[scale_index])
+        if features is not None and self.online_filter.samples >= ONLINE_FILTER_WARMUP:
+            response = self._with_filter(response, features[scale_index], raw.shape[-1], upsampled_side)
         response -= response.min()
         response *= (1.0 - cfg.window_influence) / (float(response.sum()) + 1e-16)
         response += self._window
@@ -233,17 +263,35 @@ class SiameseLocator:
         cx, cy = np.asarray(center, dtype=np.float64) + disp_instance * pixels_per_instance
 
         size_change = np.full(2, (1.0 - cfg.scale_lr) + cfg.scale_lr * scale)
+        # the upsampled pixel's position on the response grid (cv2.resize's pixel-centre mapping)
+        cell = (np.array([row, col]) + 0.5) / cfg.response_upsample - 0.5
         if scale_maps is not None:
-            # the upsampled pixel's position on the response grid (cv2.resize's pixel-centre mapping)
-            cell = (np.array([row, col]) + 0.5) / cfg.response_upsample - 0.5
             size_change *= np.exp(cfg.scale_head_lr * (_bilinear(scale_maps[scale_index], *cell)
                                                    + search_floor_log - self._template_floor_log))
+        if features is not None:
+            # the located target on this update's feature grid: response cell + (F - R) / 2
+            offset = (features.shape[-1] - raw.shape[-1]) / 2.0
+            target_cells = np.asarray(target_size, dtype=np.float64) / pixels_per_instance / self._stride
+            self.online_filter.update(features[scale_index], cell + offset, target_cells)
         w, h = np.asarray(target_size, dtype=np.float64) * size_change
         if sensor_size is not None:
             cx, cy, w, h = clamp_state(cx, cy, w, h, sensor_size, cfg.min_target_size)
         else:
             w, h = max(w, cfg.min_target_size), max(h, cfg.min_target_size)
         return Location((float(cx), float(cy)), (float(w), float(h)), peak_score, scale_index)
+
+    def _with_filter(self, response: np.ndarray, features: np.ndarray, response_size: int,
+                     upsampled_side: int) -> np.ndarray:
+        """``response`` and the online filter's, each scaled to [0, 1], mixed by ``online_filter_weight``."""
+        weight = self.config.online_filter_weight
+        filtered = cv2.resize(self.online_filter.response(features, response_size),
+                              (upsampled_side, upsampled_side), interpolation=cv2.INTER_CUBIC)
+        return (1.0 - weight) * _unit_range(response) + weight * _unit_range(filtered)
+
+
+def _unit_range(values: np.ndarray) -> np.ndarray:
+    low = float(values.min())
+    return (values - low) / (float(values.max()) - low + 1e-12)
 
 
 def _bilinear(maps: np.ndarray, row: float, col: float) -> np.ndarray:
