@@ -88,7 +88,7 @@ class TrackerConfig(StrictConfig):
     #: located updates, which learns what this video's background looks like; 0 = off (SiamFC)
     online_filter_weight: float = 0.0
     #: with ``online_filter_weight``: how far the filter moves toward each located update's sample
-    online_filter_rate: float = 0.02
+    online_filter_rate: float = 0.01
     window_duration_us: int = 20_000
     window_event_count: int = 20_000
     #: the template's time window; 20 ms, like the training pairs' ``PairConfig.template_window_us``
@@ -172,9 +172,10 @@ _PRESETS = {
     # The shipped network's scale head moves the size by 5 % of its estimate per update (chosen on
     # `val`, docs/results.md, "Session 21"); a network without the head keeps its first size.
     # The template moves 1 % of the way toward each located update's target region (chosen on `val`
-    # with the shipped weights, docs/results.md, "Session 24").
+    # with the shipped weights, docs/results.md, "Session 24"). An online correlation filter on the
+    # search features takes a fifth of the map (chosen on `val`, docs/results.md, "Session 26").
     "fast": {"num_scales": 1, "max_search_density": 0.15, "window_influence": 0.22, "search_reach_us": 300_000,
-             "scale_head_lr": 0.05, "template_update_rate": 0.01},
+             "scale_head_lr": 0.05, "template_update_rate": 0.01, "online_filter_weight": 0.2},
 }
 
 TRACKER_PRESETS = tuple(_PRESETS)
