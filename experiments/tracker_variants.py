@@ -3,6 +3,8 @@
 Each variant is a label and a mapping of ``siamevent`` tracker options: ``weights``,
 ``config`` (the preset, default ``fast``) and any ``TrackerConfig`` field. One
 ``siamevent evaluate`` run per variant goes to ``OUT/<label>/``, and one line per variant is printed.
+``--tracker siamfc`` (or ``siamfc-blur8``, ``siamfc-blur16``) scores the SiamFC-on-frames baseline's
+variants instead: ``weights``, ``config`` (its preset, default ``paper``) and ``TrackerConfig`` fields.
 
     python experiments/tracker_variants.py --dataset /work/out/shared_sim --out /tmp/variants \\
         '{"cap015": {"max_search_density": 0.15}, "gate": {"min_peak_logit": 0.0}}'
@@ -27,6 +29,8 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--protocol", choices=("ope", "tre"), default="ope", help="as siamevent evaluate's")
     parser.add_argument("--segments", type=int, default=OTB_TRE_SEGMENTS, help="TRE: parts per sequence")
+    parser.add_argument("--tracker", choices=("siamevent", "siamfc", "siamfc-blur8", "siamfc-blur16"),
+                        default="siamevent", help="the Siamese tracker whose variants these are (default siamevent)")
     args = parser.parse_args()
     try:
         variants = json.loads(args.variants)
@@ -37,7 +41,7 @@ def main() -> int:
     failed = 0
     for label, options in variants.items():
         scored = score_siamevent_variant(args.dataset, args.out / label, options, label, workers=args.workers,
-                                         protocol=Protocol(args.protocol, args.segments))
+                                         protocol=Protocol(args.protocol, args.segments), tracker=args.tracker)
         if scored is None:
             failed += 1
             continue

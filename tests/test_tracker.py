@@ -397,6 +397,44 @@ def test_the_online_correlation_filter_finds_its_sample_moved():
         assert np.unravel_index(int(response.argmax()), response.shape) == peak
 
 
+@pytest.mark.parametrize("side", [21, 22])
+def test_the_online_filter_is_the_running_ridge_regression_of_its_formula(side):
+    """The real-spectrum filter against the module docstring's formula on whole complex spectra."""
+    from siamevent.tracking.online_filter import REGULARISATION, OnlineCorrelationFilter
+
+    rng = np.random.default_rng(side)
+    hann = np.outer(np.hanning(side + 2)[1:-1], np.hanning(side + 2)[1:-1])
+
+    def spectrum(features):
+        windowed = features * hann
+        return np.fft.fft2(windowed / (np.sqrt(np.mean(windowed ** 2)) + 1e-8))
+
+    online, rate = OnlineCorrelationFilter(rate=0.3), 0.3
+    grid = np.arange(side)
+    numerator = denominator = None
+    for _ in range(3):
+        features = rng.normal(size=(5, side, side))
+        position, cells = rng.uniform(4, side - 4, 2), rng.uniform(3, 9, 2)
+        online.update(features, position, cells)
+        sigma = max(0.1 * np.sqrt(cells[0] * cells[1]), 0.5)
+        rows = (grid - position[0] + side / 2) % side - side / 2
+        cols = (grid - position[1] + side / 2) % side - side / 2
+        label = np.exp(-0.5 * (rows[:, None] ** 2 + cols[None, :] ** 2) / sigma ** 2)
+        x = spectrum(features)
+        a, b = np.fft.fft2(label)[None] * np.conj(x), np.sum(np.abs(x) ** 2, axis=0)
+        numerator = a if numerator is None else (1 - rate) * numerator + rate * a
+        denominator = b if denominator is None else (1 - rate) * denominator + rate * b
+    new = rng.normal(size=(5, side, side))
+    full = np.real(np.fft.ifft2(np.sum(numerator * spectrum(new), axis=0)
+                                / (denominator + REGULARISATION * denominator.mean())))
+    offset = (side - 15) / 2
+    low = int(offset)
+    expected = full[low:low + 15, low:low + 15] if offset == low else 0.25 * (
+        full[low:low + 15, low:low + 15] + full[low + 1:low + 16, low:low + 15]
+        + full[low:low + 15, low + 1:low + 16] + full[low + 1:low + 16, low + 1:low + 16])
+    np.testing.assert_allclose(online.response(new, 15), expected, rtol=1e-4, atol=1e-5 * np.abs(expected).max())
+
+
 class _FixedBranches:
     """Branches whose responses and search features are set by the test, one update at a time."""
 

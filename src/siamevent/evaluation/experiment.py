@@ -440,8 +440,9 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
 
 
 def score_siamevent_variant(dataset_dir, out_dir, options: dict, label: str, *, workers: int = 2,
-                            protocol: Protocol = Protocol()):
-    """Run the ``siamevent`` tracker with ``options`` (weights, ablation switches) on a dataset.
+                            protocol: Protocol = Protocol(), tracker: str = "siamevent"):
+    """Run the ``siamevent`` tracker (or another Siamese one of the registry, ``tracker``) with
+    ``options`` (weights, ablation switches, tracker settings) on a dataset.
 
     Returns ``(Scores, fps)`` of the overall result, or None when the tracker failed
     (the failure is printed once on stderr, prefixed by ``label``). The ablation
@@ -449,10 +450,10 @@ def score_siamevent_variant(dataset_dir, out_dir, options: dict, label: str, *, 
     """
     import sys
 
-    result = run_experiment(dataset_dir, ["siamevent"], out_dir, workers=workers,
-                            tracker_options={"siamevent": options}, progress=sys.stderr.isatty(), protocol=protocol,
+    result = run_experiment(dataset_dir, [tracker], out_dir, workers=workers,
+                            tracker_options={tracker: options}, progress=sys.stderr.isatty(), protocol=protocol,
                             overwrite=True,  # each variant's folder is re-scored whole, as before
-                            on_failure=lambda tracker, msg: print(f"{label} failed: {msg}", file=sys.stderr))
-    if "siamevent" not in result.trackers:
+                            on_failure=lambda name, msg: print(f"{label} failed: {msg}", file=sys.stderr))
+    if tracker not in result.trackers:
         return None
-    return result.trackers["siamevent"].overall.scores(), result.total_fps["siamevent"]
+    return result.trackers[tracker].overall.scores(), result.total_fps[tracker]

@@ -13,7 +13,7 @@ the running ridge-regression solution in the Fourier domain,
 
     A_c <- (1 - rate) A_c + rate Y conj(X_c),   B <- (1 - rate) B + rate sum_c |X_c|^2,
 
-and the response to new features X is ``real(ifft2(sum_c A_c X_c / (B + lambda)))``, read on the
+and the response to new features X is ``ifft2(sum_c A_c X_c / (B + lambda))`` (real spectra, ``rfft2``), read on the
 Siamese response grid (cell ``j`` of an ``R x R`` response sits at feature cell ``j + (F - R) / 2``).
 """
 
@@ -49,13 +49,14 @@ class OnlineCorrelationFilter:
         windowed = features * self._hann
         # per-sample energy normalisation: event windows differ in density by an order of magnitude
         windowed /= float(np.sqrt(np.mean(windowed ** 2))) + 1e-8
-        return np.fft.fft2(windowed)
+        # real features: half the spectrum holds all of it
+        return np.fft.rfft2(windowed)
 
     def update(self, features: np.ndarray, position, target_cells) -> None:
         """Add the sample ``features`` whose target is centred at feature cell ``position``
         ``(row, col)`` (fractional), ``target_cells = (width, height)`` in feature cells."""
         spectrum = self._spectrum(features)
-        side = spectrum.shape[-1]
+        side = spectrum.shape[-2]
         sigma = max(SIGMA_FACTOR * float(np.sqrt(max(target_cells[0], 1e-6) * max(target_cells[1], 1e-6))),
                     MIN_SIGMA_CELLS)
         grid = np.arange(side, dtype=np.float64)
@@ -63,7 +64,7 @@ class OnlineCorrelationFilter:
         rows = _circular(grid - position[0], side)
         cols = _circular(grid - position[1], side)
         label = np.exp(-0.5 * (rows[:, None] ** 2 + cols[None, :] ** 2) / sigma ** 2)
-        numerator = np.fft.fft2(label)[None] * np.conj(spectrum)
+        numerator = np.fft.rfft2(label)[None] * np.conj(spectrum)
         denominator = np.sum(np.abs(spectrum) ** 2, axis=0)
         if self._numerator is None or self._numerator.shape != numerator.shape:
             self._numerator, self._denominator = numerator, denominator
@@ -77,9 +78,20 @@ class OnlineCorrelationFilter:
         if self._numerator is None:
             raise ValueError("the filter has no sample yet: call update() first")
         spectrum = self._spectrum(features)
-        regularised = self._denominator + REGULARISATION * float(np.mean(self._denominator))
-        full = np.real(np.fft.ifft2(np.sum(self._numerator * spectrum, axis=0) / regularised))
+        side = np.asarray(features).shape[-1]
+        regularised = self._denominator + REGULARISATION * _full_spectrum_mean(self._denominator, side)
+        full = np.fft.irfft2(np.sum(self._numerator * spectrum, axis=0) / regularised, s=(side, side))
         return _on_response_grid(full.astype(np.float32), response_size)
+
+
+def _full_spectrum_mean(half: np.ndarray, side: int) -> float:
+    """The mean over the whole ``(side, side)`` spectrum of a real signal, from its ``rfft2`` half:
+    every column but the first (and, for an even side, the last) stands for two."""
+    weights = np.full(half.shape[-1], 2.0)
+    weights[0] = 1.0
+    if side % 2 == 0:
+        weights[-1] = 1.0
+    return float(np.sum(half * weights) / (side * side))
 
 
 def _circular(offsets: np.ndarray, side: int) -> np.ndarray:
