@@ -670,6 +670,14 @@ def test_an_ensemble_averages_its_members_responses(tmp_path, square):
     expected = np.mean([m.locator.responses(crops) for m in members], axis=0)
     np.testing.assert_allclose(ensemble.locator.responses(crops), expected, rtol=1e-5, atol=1e-6)
     assert np.isfinite(np.array([r[1] for r in ensemble.track(stream, boxes[0], ts)])).all()
+    # the online filter (on in the fast preset) learns on the members' features side by side
+    filtered = SiamEventTracker.from_pretrained("paper", weights=paths, online_filter_weight=0.5)
+    assert np.isfinite(np.array([r[1] for r in filtered.track(stream, boxes[0], ts)])).all()
+    assert filtered.locator.online_filter.samples >= 3
+    _, scales, features = filtered.locator.branches.responses_scales_and_features(
+        filtered.locator._template, crops, True)
+    single = members[0].locator.branches.responses_scales_and_features(members[0].locator._template, crops, False)[2]
+    assert scales is None and features.shape == (single.shape[0], 2 * single.shape[1], *single.shape[2:])
 
     other = ModelConfig(representation="count1", exemplar_size=87, instance_size=127, width_mult=0.25)
     with pytest.raises(TrackingError, match="differs from member 0 in representation"):

@@ -39,3 +39,10 @@ class EnsembleBranches:
     def responses(self, templates, x: np.ndarray) -> np.ndarray:
         maps = [member.responses(zf, x) for member, zf in zip(self.members, templates)]
         return np.mean(maps, axis=0, dtype=np.float32)
+
+    def responses_scales_and_features(self, templates, x: np.ndarray, with_scales: bool):
+        """The averaged responses, no scale maps (the members' heads are not averaged), and the
+        members' search features side by side along the channels, for the online filter."""
+        runs = [member.responses_scales_and_features(zf, x, False) for member, zf in zip(self.members, templates)]
+        return (np.mean([run[0] for run in runs], axis=0, dtype=np.float32), None,
+                np.concatenate([run[2] for run in runs], axis=1))

@@ -8,11 +8,14 @@ caller (events embedded by :mod:`siamevent.crops`, or image crops). It then
 2. upsamples each map bicubically (x16: 17 -> 272),
 3. multiplies the non-unit scales by the scale penalty and keeps the scale whose
    map peaks highest,
-4. normalises that map, mixes in the cosine window (``window_influence``),
+4. with an online correlation filter (``online_filter_weight``, :mod:`.online_filter`), mixes
+   its response to the winning scale's search features into that map, then normalises the map
+   and mixes in the cosine window (``window_influence``),
 5. maps the peak's displacement from the map centre back to sensor pixels,
 6. moves the target size toward the winning scale by ``scale_lr``, and with a scale head
    (``scale_head_lr``) by the head's log size change read at the peak,
-7. clamps centre and size to the sensor.
+7. clamps centre and size to the sensor, and with the filter, teaches it this update's features
+   with the target where step 5 found it.
 
 This follows siamfc-pytorch's ``TrackerSiamFC.update`` step for step, except that
 the search region may be rectangular (SiamEvent resizes the (h/2 + 3w/2) x
