@@ -395,6 +395,11 @@ def test_the_online_correlation_filter_finds_its_sample_moved():
     for features, peak in ((sample, (8, 8)), (other, (6, 10))):
         response = online.response(features, 17)
         assert np.unravel_index(int(response.argmax()), response.shape) == peak
+    # features without energy (nothing fired) teach nothing and answer zeros, never NaN
+    blank = OnlineCorrelationFilter(rate=0.5)
+    blank.update(np.zeros((8, 22, 22), np.float32), (10.5, 10.5), (8.0, 8.0))
+    assert np.array_equal(blank.response(np.zeros((8, 22, 22), np.float32), 17), np.zeros((17, 17)))
+    assert np.isfinite(blank.response(sample, 17)).all()
 
 
 @pytest.mark.parametrize("side", [21, 22])

@@ -79,7 +79,8 @@ class OnlineCorrelationFilter:
             raise ValueError("the filter has no sample yet: call update() first")
         spectrum = self._spectrum(features)
         side = np.asarray(features).shape[-1]
-        regularised = self._denominator + REGULARISATION * _full_spectrum_mean(self._denominator, side)
+        # the tiny floor keeps samples without any energy (all-zero features) from dividing by 0
+        regularised = self._denominator + REGULARISATION * _full_spectrum_mean(self._denominator, side) + 1e-12
         full = np.fft.irfft2(np.sum(self._numerator * spectrum, axis=0) / regularised, s=(side, side))
         return _on_response_grid(full.astype(np.float32), response_size)
 
