@@ -13,7 +13,7 @@ the running ridge-regression solution in the Fourier domain,
 
     A_c <- (1 - rate) A_c + rate Y conj(X_c),   B <- (1 - rate) B + rate sum_c |X_c|^2,
 
-and the response to new features X is ``ifft2(sum_c A_c X_c / (B + lambda))`` (real spectra, ``rfft2``), read on the
+the first sample setting A and B, and the response to new features X is ``ifft2(sum_c A_c X_c / (B + lambda))`` (real spectra, ``rfft2``), read on the
 Siamese response grid (cell ``j`` of an ``R x R`` response sits at feature cell ``j + (F - R) / 2``).
 """
 
@@ -23,7 +23,7 @@ import numpy as np
 
 #: ridge regulariser, relative to the mean spectral energy of the samples so far
 REGULARISATION = 1e-2
-#: the label's standard deviation as a fraction of the target's mean side (KCF's output_sigma_factor)
+#: the label's standard deviation as a fraction of sqrt(width x height) of the target (KCF's output_sigma_factor)
 SIGMA_FACTOR = 0.1
 #: the smallest label standard deviation, in feature cells
 MIN_SIGMA_CELLS = 0.5
