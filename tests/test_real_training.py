@@ -586,10 +586,21 @@ def test_precomputed_edge_initialisation_gives_the_same_pairs(split_dir):
             np.testing.assert_array_equal(getattr(a.search, field), getattr(b.search, field))
 
 
-def test_flip_and_search_event_dropout_augment_pairs_and_nothing_else(split_dir):
+def _assert_forward_mirrors(sampler: PairSampler, axis: int) -> dict:
+    """The training forward of two of ``sampler``'s pairs (every one mirrored along ``axis``) is the
+    network's on the embedded crops mirrored so; returns their batch."""
     from siamevent.training.pairs import collate_pairs
     from siamevent.training.trainer import PairForward
 
+    batch = collate_pairs([sampler.pair(0, i) for i in range(2)])
+    net = SiamEventNet(sampler.config.model).eval()
+    z = net.embed_crops(batch["template"], net.config.exemplar_size, batch["template_windows"])
+    x = net.embed_crops(batch["search"], net.config.instance_size, batch["search_windows"])
+    torch.testing.assert_close(PairForward(net).eval()(batch), net(z.flip(axis), x.flip(axis)))
+    return batch
+
+
+def test_flip_and_search_event_dropout_augment_pairs_and_nothing_else(split_dir):
     pairs = {"edge_init": False, "search_window_gt_interval": True, "max_gap_us": 10 * ROW_US, "min_events": 5}
     plain = PairSampler(tiny_config(split_dir, data_split="train", pairs=pairs))
     augmented = PairSampler(tiny_config(split_dir, data_split="train",
@@ -602,19 +613,12 @@ def test_flip_and_search_event_dropout_augment_pairs_and_nothing_else(split_dir)
         assert 0.5 * len(a.search) - 20 <= len(b.search) <= len(a.search)
         kept = np.isin(a.search.t, b.search.t)  # a subset, in order
         assert np.all(np.diff(b.search.t) >= 0) and kept.sum() >= len(b.search)
-    batch = collate_pairs([augmented.pair(0, i) for i in range(2)])
-    net = SiamEventNet(augmented.config.model).eval()
-    z = net.embed_crops(batch["template"], net.config.exemplar_size, batch["template_windows"])
-    x = net.embed_crops(batch["search"], net.config.instance_size, batch["search_windows"])
-    torch.testing.assert_close(PairForward(net).eval()(batch), net(z.flip(-1), x.flip(-1)))
+    _assert_forward_mirrors(augmented, axis=-1)
     with pytest.raises(ConfigError, match="flip_prob"):
         tiny_config(split_dir, pairs={"flip_prob": 1.5})
 
 
 def test_vertical_flip_and_time_reversal_augment_pairs_and_nothing_else(split_dir):
-    from siamevent.training.pairs import collate_pairs
-    from siamevent.training.trainer import PairForward
-
     pairs = {"edge_init": False, "search_window_gt_interval": True, "max_gap_us": 10 * ROW_US, "min_events": 5}
     plain = PairSampler(tiny_config(split_dir, data_split="train", pairs=pairs))
     augmented = PairSampler(tiny_config(split_dir, data_split="train",
@@ -631,12 +635,8 @@ def test_vertical_flip_and_time_reversal_augment_pairs_and_nothing_else(split_di
             np.testing.assert_array_equal(reversed_crop.p, 1 - crop.p[::-1])
             np.testing.assert_array_equal(reversed_crop.t, t0 + t1 - crop.t[::-1])
             assert np.all(np.diff(reversed_crop.t) >= 0) and t0 <= reversed_crop.t.min() <= reversed_crop.t.max() <= t1
-    batch = collate_pairs([augmented.pair(0, i) for i in range(2)])
+    batch = _assert_forward_mirrors(augmented, axis=-2)
     assert batch["vertical_flips"] == [True, True] and batch["flips"] == [False, False]
-    net = SiamEventNet(augmented.config.model).eval()
-    z = net.embed_crops(batch["template"], net.config.exemplar_size, batch["template_windows"])
-    x = net.embed_crops(batch["search"], net.config.instance_size, batch["search_windows"])
-    torch.testing.assert_close(PairForward(net).eval()(batch), net(z.flip(-2), x.flip(-2)))
     # half the pairs, drawn after everything else: the other pairs are those of a run without it
     half = PairSampler(tiny_config(split_dir, data_split="train", pairs={**pairs, "time_reversal_prob": 0.5}))
     reversed_count = 0

@@ -66,7 +66,7 @@ class OnlineCorrelationFilter:
         label = np.exp(-0.5 * (rows[:, None] ** 2 + cols[None, :] ** 2) / sigma ** 2)
         numerator = np.fft.rfft2(label)[None] * np.conj(spectrum)
         denominator = np.sum(np.abs(spectrum) ** 2, axis=0)
-        if self._numerator is None or self._numerator.shape != numerator.shape:
+        if self._numerator is None:
             self._numerator, self._denominator = numerator, denominator
         else:
             self._numerator = (1.0 - self.rate) * self._numerator + self.rate * numerator
@@ -78,7 +78,7 @@ class OnlineCorrelationFilter:
         if self._numerator is None:
             raise ValueError("the filter has no sample yet: call update() first")
         spectrum = self._spectrum(features)
-        side = np.asarray(features).shape[-1]
+        side = spectrum.shape[-2]
         # the tiny floor keeps samples without any energy (all-zero features) from dividing by 0
         regularised = self._denominator + REGULARISATION * _full_spectrum_mean(self._denominator, side) + 1e-12
         full = np.fft.irfft2(np.sum(self._numerator * spectrum, axis=0) / regularised, s=(side, side))

@@ -183,11 +183,11 @@ class SiameseLocator:
         """Responses, scale maps (or None) and, with an online filter, the search features (else None)."""
         if self.online_filter is None:
             return (*self._responses_and_scales(search_tensors), None)
-        self._check_search(search_tensors)
         return self.branches.responses_scales_and_features(
-            self._template, np.asarray(search_tensors, dtype=np.float32), self.uses_scale_head)
+            self._template, self._checked_search(search_tensors), self.uses_scale_head)
 
-    def _check_search(self, search_tensors: np.ndarray) -> None:
+    def _checked_search(self, search_tensors: np.ndarray) -> np.ndarray:
+        """``search_tensors`` as float32, once the template and their shape are checked."""
         if self._template is None:
             raise TrackingError("set_template() must be called before locate()")
         x = np.asarray(search_tensors, dtype=np.float32)
@@ -197,10 +197,10 @@ class SiameseLocator:
                 f"search tensors must have shape ({expected[0]}, C, {expected[1]}, {expected[2]}) "
                 f"(one per scale), got {x.shape}"
             )
+        return x
 
     def _responses_and_scales(self, search_tensors: np.ndarray):
-        self._check_search(search_tensors)
-        x = np.asarray(search_tensors, dtype=np.float32)
+        x = self._checked_search(search_tensors)
         if self.uses_scale_head:
             return self.branches.responses_and_scales(self._template, x)
         return self.branches.responses(self._template, x), None
