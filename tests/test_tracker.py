@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -683,10 +685,47 @@ def test_an_ensemble_averages_its_members_responses(tmp_path, square):
         filtered.locator._template, crops, True)
     single = members[0].locator.branches.responses_scales_and_features(members[0].locator._template, crops, False)[2]
     assert scales is None and features.shape == (single.shape[0], 2 * single.shape[1], *single.shape[2:])
+    # the template update (on in the fast preset) blends each member's template, anchored or not
+    for anchor in (0.0, 0.5):
+        updating = SiamEventTracker.from_pretrained("paper", weights=paths, template_update_rate=0.5,
+                                                    template_anchor=anchor)
+        assert np.isfinite(np.array([r[1] for r in updating.track(stream, boxes[0], ts)])).all()
+        first = updating.locator._first_template
+        assert [t.shape for t in updating.locator._template] == [t.shape for t in first]
+        assert not all(torch.equal(a, b) for a, b in zip(updating.locator._template, first))
 
     other = ModelConfig(representation="count1", exemplar_size=87, instance_size=127, width_mult=0.25)
     with pytest.raises(TrackingError, match="differs from member 0 in representation"):
         EnsembleBranches([SiamEventNet(SMALL_MODEL), SiamEventNet(other)], [SMALL_MODEL, other])
+
+
+def test_an_ensemble_of_networks_with_scale_heads_averages_their_scale_maps_too():
+    """Without the heads' maps, an ensemble in the one-scale fast preset could never change the box size."""
+    from siamevent.tracking.ensemble import EnsembleBranches
+    from siamevent.tracking.siamese_core import TorchBranches
+
+    headed = dataclasses.replace(SMALL_MODEL, scale_head=True)
+    nets = []
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        nets.append(SiamEventNet(headed))
+    rng = np.random.default_rng(0)
+    z = rng.random((1, 2, 87, 87), dtype=np.float32)
+    x = rng.random((3, 2, 127, 127), dtype=np.float32)
+    ensemble = EnsembleBranches(nets, [headed, headed])
+    responses, scales = ensemble.responses_and_scales(ensemble.template(z), x)
+    singles = [TorchBranches(net) for net in nets]
+    runs = [single.responses_and_scales(single.template(z), x) for single in singles]
+    assert scales.shape == runs[0][1].shape
+    np.testing.assert_allclose(scales, np.mean([run[1] for run in runs], axis=0), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(responses, np.mean([run[0] for run in runs], axis=0), rtol=1e-5, atol=1e-6)
+    _, filter_scales, _ = ensemble.responses_scales_and_features(ensemble.template(z), x, True)
+    np.testing.assert_allclose(filter_scales, scales, rtol=1e-6)
+    assert SiameseLocator(ensemble, tracker_preset("fast"), 87, 127).uses_scale_head
+
+    mixed = EnsembleBranches([nets[0], SiamEventNet(SMALL_MODEL)], [headed, SMALL_MODEL])
+    assert mixed.responses_and_scales(mixed.template(z), x)[1] is None
+    assert not SiameseLocator(mixed, tracker_preset("fast"), 87, 127).uses_scale_head
 
 
 def test_a_stream_tracked_from_its_first_event_takes_its_template_from_the_first_window():

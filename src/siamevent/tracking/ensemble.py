@@ -1,4 +1,5 @@
-"""Several trained networks of one input kind, searched as one: their response maps are averaged.
+"""Several trained networks of one input kind, searched as one: their response maps are averaged
+(and their scale heads' maps, when every member has one).
 
 The members share the embedding (representation, bins, input normalisation) and the crop
 sizes, so one embedded template and one set of search crops serve them all; each member
@@ -32,6 +33,8 @@ class EnsembleBranches:
                     "members must read the same crops"
                 )
         self.members = [TorchBranches(net) for net in nets]
+        # a mixed ensemble has no head: the box size of those without one would be a guess
+        self.has_scale_head = all(member.has_scale_head for member in self.members)
 
     def template(self, z: np.ndarray):
         return [member.template(z) for member in self.members]
@@ -40,9 +43,15 @@ class EnsembleBranches:
         maps = [member.responses(zf, x) for member, zf in zip(self.members, templates)]
         return np.mean(maps, axis=0, dtype=np.float32)
 
+    def responses_and_scales(self, templates, x: np.ndarray):
+        """The averaged responses and, when every member has a scale head, their averaged scale maps."""
+        return self.responses_scales_and_features(templates, x, True)[:2]
+
     def responses_scales_and_features(self, templates, x: np.ndarray, with_scales: bool):
-        """The averaged responses, no scale maps (the members' heads are not averaged), and the
-        members' search features side by side along the channels, for the online filter."""
-        runs = [member.responses_scales_and_features(zf, x, False) for member, zf in zip(self.members, templates)]
-        return (np.mean([run[0] for run in runs], axis=0, dtype=np.float32), None,
+        """As :meth:`responses_and_scales`, and the members' search features side by side along the
+        channels, for the online filter."""
+        with_scales = with_scales and self.has_scale_head
+        runs = [member.responses_scales_and_features(zf, x, with_scales) for member, zf in zip(self.members, templates)]
+        scales = np.mean([run[1] for run in runs], axis=0, dtype=np.float32) if with_scales else None
+        return (np.mean([run[0] for run in runs], axis=0, dtype=np.float32), scales,
                 np.concatenate([run[2] for run in runs], axis=1))
