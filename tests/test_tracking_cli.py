@@ -96,6 +96,33 @@ def test_track_tracker_set_overrides_the_preset(workdir, tmp_path, capsys, monke
         assert rc == 1 and needle in err and len(err.splitlines()) == 1
 
 
+def test_repeated_weights_track_and_evaluate_as_one_ensemble(workdir, tmp_path, capsys):
+    from siamevent.tracking.siamevent_tracker import SiamEventTracker
+
+    torch.manual_seed(1)
+    second = save_checkpoint(tmp_path / "second.pt", SiamEventNet(SMALL_MODEL),
+                             ExperimentConfig(name="test", model=SMALL_MODEL))
+    pair = [str(workdir["weights"]), str(second)]
+    out = tmp_path / "boxes.txt"
+    assert main(["track", str(workdir["sequence"].path), "--weights", pair[0], "--weights", pair[1],
+                 "--out", str(out)]) == 0
+    expected = SiamEventTracker.from_pretrained("fast", weights=pair).track_sequence(workdir["sequence"]).boxes
+    single = SiamEventTracker.from_pretrained("fast", weights=pair[0]).track_sequence(workdir["sequence"]).boxes
+    assert not np.allclose(expected, single, atol=1e-3)  # the second network changes the track
+    np.testing.assert_allclose(read_boxes(out), expected, atol=0.006)  # boxes.txt keeps 2 decimals
+    rc = main(["evaluate", "--dataset", str(workdir["sequence"].path.parent), "--trackers", "siamevent",
+               "--weights", pair[0], "--weights", pair[1], "--out", str(tmp_path / "eval"), "--workers", "1"])
+    assert rc == 0
+    settings = json.loads((tmp_path / "eval" / "evaluate_settings.json").read_text())
+    assert [w["file"] for w in settings["tracker_options"]["siamevent"]["weights"]] == pair
+    np.testing.assert_allclose(read_boxes(tmp_path / "eval" / "siamevent" / "seq.txt"), expected, atol=0.006)
+    capsys.readouterr()
+    rc = main(["track", str(workdir["sequence"].path), "--weights", pair[0], "--weights", pair[1],
+               "--backend", "onnx", "--out", str(tmp_path / "onnx.txt")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 1 and "torch backend" in err and len(err.splitlines()) == 1
+
+
 def test_track_errors_are_one_line(workdir, tmp_path, capsys, monkeypatch):
     bad_ts = tmp_path / "bad.txt"
     bad_ts.write_text("0\n20000\n10000\n")

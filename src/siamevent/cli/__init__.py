@@ -47,6 +47,20 @@ class ArgumentParser(argparse.ArgumentParser):
         super().error(one_line)
 
 
+def add_weights_option(parser: argparse.ArgumentParser, default_help: str) -> None:
+    """``--weights PATH``, repeatable: several checkpoints track as one ensemble (docs/tracking.md)."""
+    parser.add_argument("--weights", action="append", default=None, metavar="PATH",
+                        help=f"checkpoint to use (default: {default_help}); repeat it to search with "
+                             "several checkpoints as one ensemble")
+
+
+def chosen_weights(values: list[str] | None):
+    """``--weights`` as ``from_pretrained`` takes it: None, one path, or a list for an ensemble."""
+    if not values:
+        return None
+    return values[0] if len(values) == 1 else list(values)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(
         prog="siamevent",

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from siamevent.cli import add_weights_option, chosen_weights
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -29,7 +31,7 @@ def register(subparsers) -> None:
                         help="streaming: multiply measured compute times by F (default 1)")
     parser.add_argument("--include-first", action="store_true",
                         help="score the first (init) frame too, as OTB does (default: excluded, as GOT-10k)")
-    parser.add_argument("--weights", default=None, metavar="PATH", help="checkpoint for the siamevent tracker")
+    add_weights_option(parser, "the shipped weights of the siamevent tracker")
     parser.add_argument("--tracker-set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a field of the siamevent tracker's config, e.g. "
                              "--tracker-set num_scales=3 (repeatable; docs/tracking.md)")
@@ -66,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         raise SiamEventError(f"--workers must be at least 1, got {args.workers}")
     options = {"siamevent": parse_tracker_overrides(args.tracker_set)}
     if args.weights:
-        options["siamevent"]["weights"] = args.weights
+        options["siamevent"]["weights"] = chosen_weights(args.weights)
     if args.siamfc_weights:
         for name in ("siamfc", "siamfc-blur8", "siamfc-blur16"):
             options[name] = {"weights": args.siamfc_weights}

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from siamevent.cli import add_weights_option, chosen_weights
+
 
 def parse_box(text: str) -> tuple[float, float, float, float]:
     """``"x,y,w,h"`` -> four floats (argparse type; errors become usage messages)."""
@@ -39,8 +41,7 @@ def register(subparsers) -> None:
                        help="a box every N ms from the first event (or the first GT row) to the last event")
     parser.add_argument("--out", required=True, metavar="BOXES.txt", help="boxes to write, one x,y,w,h per line")
     parser.add_argument("--config", default="fast", choices=("fast", "paper"), help="tracker preset (default fast)")
-    parser.add_argument("--weights", default=None, metavar="PATH",
-                        help="checkpoint to use (default: the weights shipped for --config)")
+    add_weights_option(parser, "the weights shipped for --config")
     parser.add_argument("--backend", default="torch", choices=("torch", "onnx"),
                         help="run the network with PyTorch or onnxruntime (default torch)")
     parser.add_argument("--threads", type=int, default=0, metavar="N",
@@ -71,9 +72,9 @@ def run(args: argparse.Namespace) -> int:
     overrides = {"backend": args.backend, "num_threads": args.threads,
                  **parse_tracker_overrides(args.tracker_set)}
     if is_live_input(args.input):  # dv://HOST:PORT or camera[:SERIAL] (siamevent.live)
-        return run_live_input(args, lambda: SiamEventTracker.from_pretrained(args.config, args.weights, **overrides))
+        return run_live_input(args, lambda: SiamEventTracker.from_pretrained(args.config, chosen_weights(args.weights), **overrides))
     reject_live_options(args)
-    tracker = SiamEventTracker.from_pretrained(args.config, args.weights, **overrides)
+    tracker = SiamEventTracker.from_pretrained(args.config, chosen_weights(args.weights), **overrides)
     summary = track_input(
         args.input, args.out, init_box=args.init, timestamps_path=args.timestamps,
         every_ms=args.every_ms, video=args.video, tracker=tracker,

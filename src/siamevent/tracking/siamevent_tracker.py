@@ -127,6 +127,9 @@ class SiamEventTracker(EventTracker):
         from siamevent.tracking.ensemble import EnsembleBranches
         from siamevent.tracking.pretrained import load_pretrained
 
+        if config.backend == "onnx":
+            raise TrackingError("an ensemble of checkpoints runs with the torch backend; drop backend=onnx "
+                                "(--backend onnx) or track with one checkpoint")
         loaded = [load_pretrained(weights=path) for path in weights]
         nets, models = [net for net, _ in loaded], [model for _, model in loaded]
         return cls(nets[0], models[0], config, branches=EnsembleBranches(nets, models))
