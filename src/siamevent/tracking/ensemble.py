@@ -45,13 +45,17 @@ class EnsembleBranches:
 
     def responses_and_scales(self, templates, x: np.ndarray):
         """The averaged responses and, when every member has a scale head, their averaged scale maps."""
-        return self.responses_scales_and_features(templates, x, True)[:2]
+        runs = [member.responses_and_scales(zf, x) for member, zf in zip(self.members, templates)]
+        return self._averaged(runs, self.has_scale_head)
 
     def responses_scales_and_features(self, templates, x: np.ndarray, with_scales: bool):
-        """As :meth:`responses_and_scales`, and the members' search features side by side along the
-        channels, for the online filter."""
+        """As :meth:`responses_and_scales` (scale maps only ``with_scales``), and the members' search
+        features side by side along the channels, for the online filter."""
         with_scales = with_scales and self.has_scale_head
         runs = [member.responses_scales_and_features(zf, x, with_scales) for member, zf in zip(self.members, templates)]
-        scales = np.mean([run[1] for run in runs], axis=0, dtype=np.float32) if with_scales else None
-        return (np.mean([run[0] for run in runs], axis=0, dtype=np.float32), scales,
-                np.concatenate([run[2] for run in runs], axis=1))
+        return (*self._averaged(runs, with_scales), np.concatenate([run[2] for run in runs], axis=1))
+
+    @staticmethod
+    def _averaged(runs, with_scales: bool):
+        responses = np.mean([run[0] for run in runs], axis=0, dtype=np.float32)
+        return responses, (np.mean([run[1] for run in runs], axis=0, dtype=np.float32) if with_scales else None)
