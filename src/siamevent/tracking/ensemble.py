@@ -18,6 +18,19 @@ from siamevent.tracking.siamese_core import TorchBranches
 SHARED_FIELDS = ("representation", "bins", "input_norm", "exemplar_size", "instance_size", "template_input")
 
 
+class MemberTemplates(list):
+    """The members' template features, one per member. Scaled and added member by member, so the
+    locator's template update (``(1 - rate) z + rate z_new``) blends each member's own template."""
+
+    def __mul__(self, weight: float) -> "MemberTemplates":
+        return MemberTemplates(features * weight for features in self)
+
+    __rmul__ = __mul__
+
+    def __add__(self, other) -> "MemberTemplates":
+        return MemberTemplates(a + b for a, b in zip(self, other, strict=True))
+
+
 class EnsembleBranches:
     """``template(z)`` per member; ``responses`` = the members' response maps, averaged."""
 
@@ -37,7 +50,7 @@ class EnsembleBranches:
         self.has_scale_head = all(member.has_scale_head for member in self.members)
 
     def template(self, z: np.ndarray):
-        return [member.template(z) for member in self.members]
+        return MemberTemplates(member.template(z) for member in self.members)
 
     def responses(self, templates, x: np.ndarray) -> np.ndarray:
         maps = [member.responses(zf, x) for member, zf in zip(self.members, templates)]

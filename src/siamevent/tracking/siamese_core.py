@@ -155,9 +155,9 @@ class SiameseLocator:
         """
         if self._template is None:
             raise TrackingError("set_template() must be called before blend_template()")
-        self._blended_template = _weighted_sum(self._blended_template, 1.0 - rate, self._template_features(template), rate)
+        self._blended_template = (1.0 - rate) * self._blended_template + rate * self._template_features(template)
         anchor = self.config.template_anchor
-        self._template = (_weighted_sum(self._first_template, anchor, self._blended_template, 1.0 - anchor) if anchor
+        self._template = (anchor * self._first_template + (1.0 - anchor) * self._blended_template if anchor
                           else self._blended_template)
 
     def _template_features(self, template: np.ndarray):
@@ -290,14 +290,6 @@ class SiameseLocator:
         filtered = cv2.resize(self.online_filter.response(features, response_size),
                               (upsampled_side, upsampled_side), interpolation=cv2.INTER_CUBIC)
         return (1.0 - weight) * _unit_range(response) + weight * _unit_range(filtered)
-
-
-def _weighted_sum(first, first_weight: float, second, second_weight: float):
-    """``first_weight first + second_weight second`` of template features: one tensor, or an
-    ensemble's list of its members' (:class:`~siamevent.tracking.ensemble.EnsembleBranches`)."""
-    if isinstance(first, list):
-        return [_weighted_sum(a, first_weight, b, second_weight) for a, b in zip(first, second)]
-    return first_weight * first + second_weight * second
 
 
 def _unit_range(values: np.ndarray) -> np.ndarray:
