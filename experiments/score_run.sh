@@ -12,7 +12,9 @@
 # --workers 2 --protocol tre --segments 4 '{"rd6to10":{}}'`). The average is written to
 # ${SOUP_DIR:-/work/out/soup}/NAME_6to10.pt, NAME being RUN_DIR's last component. TRACKER_SETTINGS
 # are tracker settings the run validated with (its --val-tracker-set), as JSON object members:
-# '"motion_compensation": true'.
+# '"motion_compensation": true'. STEPS (environment) names other checkpoints to average, e.g. a run
+# at batch 16 that sees the same pairs by step 5,000: STEPS="3000 3500 4000 4500 5000" (the
+# average is then NAME_3000to5000.pt).
 set -euo pipefail
 if [ $# -lt 1 ]; then
     echo "usage: bash experiments/score_run.sh RUN_DIR [VAL_DATASET] [OUT_DIR] [BASELINE_RESULTS] [TRACKER_SETTINGS]" >&2
@@ -23,12 +25,18 @@ VAL=${2:-/work/out/val_sim}
 OUT=${3:-/work/out/s15/tre4}
 BASELINE=${4:-/work/out/s12/tre4/rd6to10/results.json}
 SETTINGS=${5:+, $5}
-NAME=$(basename "$RUN_DIR")_6to10
+if [ -n "${STEPS:-}" ]; then
+    read -r -a STEP_LIST <<< "$STEPS"
+    NAME=$(basename "$RUN_DIR")_${STEP_LIST[0]}to${STEP_LIST[-1]}
+else
+    STEP_LIST=(6000 7000 8000 9000 10000)
+    NAME=$(basename "$RUN_DIR")_6to10
+fi
 CHECKPOINTS=()
-for step in 6 7 8 9 10; do
-    path=$(printf '%s/val/step_%07d.pt' "$RUN_DIR" $((step * 1000)))
+for step in "${STEP_LIST[@]}"; do
+    path=$(printf '%s/val/step_%07d.pt' "$RUN_DIR" "$step")
     if [ ! -f "$path" ]; then
-        echo "score_run: $path is missing (the run must reach step 10,000 with keep_val_checkpoints)" >&2
+        echo "score_run: $path is missing (the run must reach step ${STEP_LIST[-1]} with keep_val_checkpoints)" >&2
         exit 1
     fi
     CHECKPOINTS+=("$path")

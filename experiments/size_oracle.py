@@ -7,7 +7,9 @@ row left out, as the success score leaves it out) of
 * the tracker's boxes;
 * the GT centre with the tracker's size (what a perfect centre would give);
 * the tracker's centre with the GT size (what a perfect size would give);
-* the tracker's centre with the first GT row's size (a tracker that never rescales).
+* the tracker's centre with the first GT row's size (a tracker that never rescales);
+* the size bias: the mean log ratio of the tracker's linear size, sqrt(w h), to the GT's
+  (positive: boxes too large), and that of the last ten rows (where a drift has gone furthest).
 
     python experiments/size_oracle.py /work/out/s12/tre4/rd6to10/siamevent --dataset /work/out/val_sim
 """
@@ -30,7 +32,7 @@ def load_boxes(path: Path) -> np.ndarray:
         raise SystemExit(f"{path}: not a box file ({exc})") from None
 
 
-def overlaps(gt: np.ndarray, boxes: np.ndarray) -> tuple[float, float, float, float]:
+def overlaps(gt: np.ndarray, boxes: np.ndarray) -> tuple[float, ...]:
     rows = min(len(gt), len(boxes))
     gt, boxes = gt[1:rows], boxes[1:rows]
     gt_centre, centre = gt[:, :2] + gt[:, 2:] / 2, boxes[:, :2] + boxes[:, 2:] / 2
@@ -39,10 +41,12 @@ def overlaps(gt: np.ndarray, boxes: np.ndarray) -> tuple[float, float, float, fl
     def mean_iou(candidates: np.ndarray) -> float:
         return float(np.nanmean(iou(candidates, gt)))
 
+    log_size_ratio = 0.5 * np.log((boxes[:, 2] * boxes[:, 3]) / (gt[:, 2] * gt[:, 3]))
     return (mean_iou(boxes),
             mean_iou(np.c_[gt_centre - boxes[:, 2:] / 2, boxes[:, 2:]]),
             mean_iou(np.c_[centre - gt[:, 2:] / 2, gt[:, 2:]]),
-            mean_iou(np.c_[centre - first_size / 2, first_size]))
+            mean_iou(np.c_[centre - first_size / 2, first_size]),
+            float(np.nanmean(log_size_ratio)), float(np.nanmean(log_size_ratio[-10:])))
 
 
 def main() -> int:
@@ -54,14 +58,19 @@ def main() -> int:
     if not files:
         raise SystemExit(f"{args.boxes}: no box files")
     rows = []
-    print(f"{'sequence':26s} {'boxes':>7s} {'GT centre':>10s} {'GT size':>8s} {'1st size':>9s}")
+    print(f"{'sequence':26s} {'boxes':>7s} {'GT centre':>10s} {'GT size':>8s} {'1st size':>9s}"
+          f" {'size bias':>10s} {'at the end':>11s}")
     for path in files:
         gt = load_boxes(args.dataset / path.stem / "groundtruth_rect.txt")
         rows.append(overlaps(gt, load_boxes(path)))
-        print(f"{path.stem:26s} " + " ".join(f"{v:{w}.3f}" for v, w in zip(rows[-1], (7, 10, 8, 9))))
-    mean = np.mean(rows, axis=0)
-    print(f"{'mean':26s} " + " ".join(f"{v:{w}.3f}" for v, w in zip(mean, (7, 10, 8, 9))))
+        print(f"{path.stem:26s} {_row(rows[-1])}")
+    print(f"{'mean':26s} {_row(np.mean(rows, axis=0))}")
     return 0
+
+
+def _row(values) -> str:
+    overlaps_part = " ".join(f"{v:{w}.3f}" for v, w in zip(values[:4], (7, 10, 8, 9)))
+    return overlaps_part + " ".join(f"{v:+{w}.3f}" for v, w in zip(values[4:], (11, 12)))
 
 
 if __name__ == "__main__":
