@@ -71,10 +71,11 @@ def run(args: argparse.Namespace) -> int:
 
     overrides = {"backend": args.backend, "num_threads": args.threads,
                  **parse_tracker_overrides(args.tracker_set)}
+    weights = chosen_weights(args.weights)
     if is_live_input(args.input):  # dv://HOST:PORT or camera[:SERIAL] (siamevent.live)
-        return run_live_input(args, lambda: SiamEventTracker.from_pretrained(args.config, chosen_weights(args.weights), **overrides))
+        return run_live_input(args, lambda: SiamEventTracker.from_pretrained(args.config, weights, **overrides))
     reject_live_options(args)
-    tracker = SiamEventTracker.from_pretrained(args.config, chosen_weights(args.weights), **overrides)
+    tracker = SiamEventTracker.from_pretrained(args.config, weights, **overrides)
     summary = track_input(
         args.input, args.out, init_box=args.init, timestamps_path=args.timestamps,
         every_ms=args.every_ms, video=args.video, tracker=tracker,
