@@ -290,6 +290,18 @@ def test_replacement_killed_between_renames_is_recovered(tmp_path):
     assert not aside.exists() and Sequence(tmp_path / "seq").meta["version"] == "old"
 
 
+def test_written_sequences_and_files_get_a_plain_mkdir_and_open_mode(otb_folder, tmp_path):  # noqa: F811
+    umask = os.umask(0o022)
+    try:
+        out = tmp_path / "seq"
+        assert main(["simulate", str(otb_folder), "--out", str(out), "--no-upsample"]) == 0
+        assert main(["simulate", str(otb_folder), "--out", str(out), "--no-upsample", "--overwrite"]) == 0
+    finally:
+        os.umask(umask)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o755
+    assert stat.S_IMODE((out / "meta.json").stat().st_mode) == 0o644
+
+
 def test_replace_directory_keeps_no_aside(tmp_path):
     (tmp_path / "a").mkdir()
     (tmp_path / "a" / "old").write_text("1")
@@ -510,3 +522,23 @@ def test_a_command_that_fails_removes_the_output_folders_it_made_and_only_those(
         assert "error:" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mine"]
     assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
+
+
+def test_an_output_folder_that_takes_no_files_is_named_not_the_temporary(tmp_path, capsys, monkeypatch):
+    import errno
+    import tempfile
+
+    write_events(small_stream(), tmp_path / "e.h5")
+    out = tmp_path / "b.txt"
+
+    def no_entry(*args, **kwargs):
+        raise FileNotFoundError(errno.ENOENT, "No such file or directory", str(tmp_path / ".b.txt.x1y2z3w4.tmp.txt"))
+
+    monkeypatch.setattr(tempfile, "mkstemp", no_entry)
+    rc = main(["track", str(tmp_path / "e.h5"), "--init", "4,4,12,12", "--every-ms", "10",
+               "--out", str(out), "--threads", "1"])
+    monkeypatch.undo()
+    assert rc == 1
+    line = one_error_line(capsys, "track")
+    assert f"{out}: no such file or directory" in line and ".tmp" not in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["e.h5"]

@@ -187,3 +187,15 @@ def test_demo_writes_video_boxes_and_score(workdir, tmp_path, capsys, monkeypatc
     assert (demo_dir / "demo.mp4").is_file() or (demo_dir / "demo.gif").is_file()
     gt = Sequence(demo_dir / "sequence").groundtruth
     assert len(read_boxes(demo_dir / "boxes.txt")) == len(gt)
+
+
+def test_demo_into_a_file_fails_before_generating_anything(tmp_path, capsys, monkeypatch):
+    import siamevent.pipelines as pipelines
+
+    blocker = tmp_path / "taken"
+    blocker.write_text("a user's file\n")
+    monkeypatch.setattr(pipelines, "run_demo", lambda *a, **k: pytest.fail("the demo ran into a file"))
+    assert main(["demo", "--out", str(blocker)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == f"siamevent demo: error: --out {blocker}: {blocker} exists and is not a directory; choose another path"
+    assert blocker.read_text() == "a user's file\n"

@@ -27,13 +27,14 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             yield path
         return
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
+    except OSError as exc:
+        # The temporary's random name means nothing to the user: name the output they asked for.
+        raise OSError(exc.errno, exc.strerror, str(path)) from exc
     os.close(fd)
     tmp_path = Path(tmp)
-    # mkstemp makes files owner-only; give outputs the permissions a plain open() would.
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp_path, 0o666 & ~umask)
+    give_plain_permissions(tmp_path)
     try:
         with _full_disk_names(path, tmp_path):
             yield tmp_path
@@ -41,6 +42,17 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+def give_plain_permissions(path: Path) -> None:
+    """Give a ``mkstemp`` / ``mkdtemp`` result the permissions a plain ``open()`` / ``mkdir()`` would.
+
+    Both make owner-only entries; an output renamed into place from one would stay unreadable to
+    the other users of a shared machine.
+    """
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, (0o777 if path.is_dir() else 0o666) & ~umask)
 
 
 @contextlib.contextmanager

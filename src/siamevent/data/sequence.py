@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from siamevent.errors import SequenceError, quote
-from siamevent.io_utils import atomic_write_text
+from siamevent.io_utils import atomic_write_text, give_plain_permissions
 
 EVENTS_FILE = "events.h5"
 #: optional file of a dataset directory: {"train": [names], "val": [names], ...}
@@ -311,6 +311,7 @@ def replace_directory(new: Path, path: Path) -> None:
     ``path`` is the old directory, nothing (the old one whole beside it, restored by
     :func:`recover_replaced`), or the new directory.
     """
+    give_plain_permissions(new)
     if not path.exists():
         os.replace(new, path)
         return
