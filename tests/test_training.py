@@ -399,6 +399,22 @@ def test_resume_refuses_a_changed_config_and_a_fresh_run_refuses_an_old_dir(data
         train(config.replace(train=config.train.replace(batch_size=1)), tmp_path, resume=True, progress=False)
 
 
+def test_a_damaged_resume_checkpoint_is_one_line_naming_what_to_do(dataset_dir, tmp_path):
+    from siamevent.training.trainer import train
+
+    config = tiny_config(dataset_dir, epochs=1, epoch_size=4)
+    train(config, tmp_path, progress=False)
+    last = tmp_path / "last.pt"
+    last.write_bytes(last.read_bytes()[: last.stat().st_size // 2])
+    with pytest.raises(CheckpointError) as raised:
+        train(config, tmp_path, resume=True, progress=False)
+    message = str(raised.value)
+    assert "\n" not in message and "If you are seeing this error" not in message
+    assert message.startswith(f"{last}: cannot read checkpoint (corrupt or truncated file?)")
+    assert message.endswith(f"this run cannot be resumed: start a new --out (--init-weights {tmp_path / 'model.pt'} "
+                            "starts from its weights)")
+
+
 def test_a_run_that_fails_before_its_first_step_leaves_no_run_directory(dataset_dir, tmp_path):
     """A missing --val made `siamevent train` leave config.json and an empty log in a new --out."""
     from siamevent.cli import main as cli_main

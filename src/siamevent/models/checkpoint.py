@@ -54,6 +54,8 @@ def read_payload(path: str | os.PathLike, map_location: str | torch.device = "cp
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile) as exc:
         first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        # torch follows its one-line cause with advice in further sentences on the same line
+        first_line = first_line.split(". ")[0]
         if first_line.startswith("Weights only load failed"):
             first_line = "it holds Python objects besides tensors, which a weights-only load refuses"
         raise CheckpointError(

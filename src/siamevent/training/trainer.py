@@ -438,7 +438,12 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
         resume_path = out_dir / RESUME_FILE
         new_paths: list[Path] = []
         if resume:
-            payload = read_checkpoint(resume_path, map_location=context.device)
+            try:
+                payload = read_checkpoint(resume_path, map_location=context.device)
+            except CheckpointError as exc:
+                kept = [name for name in (BEST_FILE, FINAL_FILE) if (out_dir / name).is_file()]
+                keep = f" (--init-weights {out_dir / kept[0]} starts from its weights)" if kept else ""
+                raise CheckpointError(f"{exc}; this run cannot be resumed: start a new --out{keep}") from exc
             if "optimizer" not in payload or "trainer" not in payload:
                 raise CheckpointError(f"{resume_path}: holds weights only, no optimizer/trainer state to resume from")
             _check_resumable(payload["config"], config, resume_path)
