@@ -194,7 +194,8 @@ def test_demo_into_a_file_fails_before_generating_anything(tmp_path, capsys, mon
 
     blocker = tmp_path / "taken"
     blocker.write_text("a user's file\n")
-    monkeypatch.setattr(pipelines, "run_demo", lambda *a, **k: pytest.fail("the demo ran into a file"))
+    monkeypatch.setattr(pipelines.SiamEventTracker, "from_pretrained",
+                        lambda *a, **k: pytest.fail("the demo started before checking --out"))
     assert main(["demo", "--out", str(blocker)]) == 1
     err = capsys.readouterr().err.strip()
     assert err == f"siamevent demo: error: --out {blocker}: {blocker} exists and is not a directory; choose another path"

@@ -131,9 +131,10 @@ def run_demo(out_dir: str | os.PathLike = "siamevent-demo", *, config: str = "fa
     Writes ``<out_dir>/sequence/`` (the scene), ``boxes.txt`` and ``demo.mp4``
     (``demo.gif`` where OpenCV has no MP4 encoder). Returns :func:`track_input`'s summary.
     """
+    from siamevent.io_utils import check_output_folder
     from siamevent.scenes.generator import SceneConfig, generate_scene
 
-    out_dir = Path(out_dir)
+    out_dir = check_output_folder(out_dir, "--out")
     tracker = SiamEventTracker.from_pretrained(config, weights)
     # No blurred frames: the demo tracks events only, and blur rendering costs time.
     scene = generate_scene(SceneConfig(duration_us=DEMO_DURATION_US, blur_ns=()), seed)

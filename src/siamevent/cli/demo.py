@@ -23,10 +23,8 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from siamevent.io_utils import check_output_folder
     from siamevent.pipelines import run_demo
 
-    check_output_folder(args.out, "--out")
     options = {} if args.seed is None else {"seed": args.seed}
     summary = run_demo(args.out, config=args.config, weights=args.weights, **options)
     print(f"{summary['frames']} frames in {summary['seconds']:.3f} s ({summary['fps']} fps)")
