@@ -19,25 +19,74 @@ import numpy as np
 from siamevent.errors import TrackingError
 from siamevent.events import EventStream
 
+#: what a tracker says of each box: on the target, unsure, or no longer on it
+STATES = ("tracked", "uncertain", "lost")
+
+
+class TrackedBox(tuple):
+    """A box ``(x, y, w, h)`` with the tracker's ``confidence`` in it and its ``state``.
+
+    It unpacks and compares as the four floats, so code written for plain boxes keeps
+    working. ``confidence`` lies in [0, 1] (NaN where a tracker has no such measure);
+    ``state`` is one of :data:`STATES`.
+    """
+
+    confidence: float
+    state: str
+
+    def __new__(cls, box, confidence: float = float("nan"), state: str = "tracked"):
+        self = super().__new__(cls, (float(v) for v in box))
+        if len(self) != 4:
+            raise TrackingError(f"a box has 4 values (x, y, w, h), got {len(self)}")
+        if state not in STATES:
+            raise TrackingError(f"unknown tracking state {state!r}; expected one of {', '.join(STATES)}")
+        self.confidence = float(confidence)
+        self.state = state
+        return self
+
+    def __reduce__(self):
+        return TrackedBox, (tuple(self), self.confidence, self.state)
+
+    def __repr__(self) -> str:
+        return f"TrackedBox({tuple(self)!r}, confidence={self.confidence:.3f}, state={self.state!r})"
+
+
+def as_tracked_box(box) -> TrackedBox:
+    """``box`` itself when it already carries a confidence, else the box with none (NaN, tracked)."""
+    return box if isinstance(box, TrackedBox) else TrackedBox(box)
+
 
 @dataclass
 class TrackResult:
-    """Boxes per requested timestamp and the compute time each took (seconds)."""
+    """Boxes per requested timestamp, the compute time each took (seconds), and the
+    tracker's confidence and state per box (NaN and "tracked" where it has none)."""
 
     boxes: np.ndarray  # (N, 4) x, y, w, h
     timestamps_us: np.ndarray  # (N,)
     compute_s: np.ndarray  # (N,) wall time of each init/update call
     info: dict = field(default_factory=dict)
+    confidence: np.ndarray | None = None  # (N,) in [0, 1] or NaN
+    states: np.ndarray | None = None  # (N,) one of STATES
+
+    def __post_init__(self):
+        n = len(self.boxes)
+        if self.confidence is None:
+            self.confidence = np.full(n, np.nan)
+        if self.states is None:
+            self.states = np.full(n, "tracked", dtype=object)
 
     @classmethod
     def from_rows(cls, rows, **info) -> "TrackResult":
         """Pack ``EventTracker.track``'s ``(t_us, box, compute_s)`` rows."""
         rows = list(rows)
+        boxes = [as_tracked_box(r[1]) for r in rows]
         return cls(
-            boxes=np.array([r[1] for r in rows], dtype=np.float64),
+            boxes=np.array([tuple(b) for b in boxes], dtype=np.float64).reshape(-1, 4),
             timestamps_us=np.array([r[0] for r in rows], dtype=np.int64),
             compute_s=np.array([r[2] for r in rows], dtype=np.float64),
             info=info,
+            confidence=np.array([b.confidence for b in boxes], dtype=np.float64),
+            states=np.array([b.state for b in boxes], dtype=object),
         )
 
     @property
@@ -86,7 +135,8 @@ class EventTracker(Tracker):
 
     @abstractmethod
     def update(self, events: EventStream, t_us: int) -> tuple[float, float, float, float]:
-        """Return the box at ``t_us`` given the events of the window ending at ``t_us``."""
+        """Return the box at ``t_us`` given the events of the window ending at ``t_us``
+        (a :class:`TrackedBox` where the tracker measures its confidence)."""
 
     def window(self, stream: EventStream, t_prev: int, t_now: int) -> EventStream:
         """Events of one update: (t_prev, t_now] unless a subclass configures otherwise."""
@@ -106,19 +156,20 @@ class EventTracker(Tracker):
         return "events"
 
     def track(self, stream: EventStream, init_box, timestamps_us: Iterable[int]) -> Iterator[tuple]:
-        """Yield ``(t_us, box, compute_s)`` per timestamp; the first is the init box."""
+        """Yield ``(t_us, box, compute_s)`` per timestamp, each box a :class:`TrackedBox`;
+        the first is the init box (confidence 1, tracked)."""
         ts = check_timestamps(list(timestamps_us))
         start = time.perf_counter()
         self.init(self.init_events(stream, int(ts[0])), init_box, int(ts[0]))
-        yield int(ts[0]), tuple(float(v) for v in init_box), time.perf_counter() - start
+        yield int(ts[0]), TrackedBox(init_box, 1.0, "tracked"), time.perf_counter() - start
         yield from self.follow(stream, ts)
 
     def follow(self, stream: EventStream, ts) -> Iterator[tuple]:
         """Yield ``(t_us, box, compute_s)`` for ``ts[1:]``, the tracker initialised at ``ts[0]``."""
         for t_prev, t_now in zip(ts[:-1], ts[1:]):
             start = time.perf_counter()
-            box = self.update(self.window(stream, int(t_prev), int(t_now)), int(t_now))
-            yield int(t_now), tuple(float(v) for v in box), time.perf_counter() - start
+            box = as_tracked_box(self.update(self.window(stream, int(t_prev), int(t_now)), int(t_now)))
+            yield int(t_now), box, time.perf_counter() - start
 
     def track_sequence(self, sequence, init_box=None, timestamps_us=None) -> TrackResult:
         ts = sequence.timestamps_us if timestamps_us is None else check_timestamps(timestamps_us)
@@ -126,7 +177,7 @@ class EventTracker(Tracker):
         stream = sequence.events()
         start = time.perf_counter()
         self.init_sequence(sequence, stream, box, int(ts[0]))
-        first = (int(ts[0]), tuple(float(v) for v in box), time.perf_counter() - start)
+        first = (int(ts[0]), TrackedBox(box, 1.0, "tracked"), time.perf_counter() - start)
         return TrackResult.from_rows(itertools.chain([first], self.follow(stream, ts)))
 
 

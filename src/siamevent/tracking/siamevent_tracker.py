@@ -46,7 +46,7 @@ from siamevent.errors import TrackingError
 from siamevent.events import EventStream
 from siamevent.geometry import check_box, density_cut, region_floor_log, search_region_size, target_region_size
 from siamevent.motion import compensate_motion
-from siamevent.tracking.base import EventTracker, TrackResult, check_timestamps
+from siamevent.tracking.base import EventTracker, TrackedBox, TrackResult, check_timestamps
 from siamevent.tracking.config import TrackerConfig, tracker_preset
 from siamevent.tracking.edge_detector import EdgeDetector
 from siamevent.tracking.siamese_core import SiameseLocator, clamp_state
@@ -398,7 +398,7 @@ class SiamEventTracker(EventTracker):
         ts = check_timestamps(list(timestamps_us))
         start = time.perf_counter()
         self.init(self.init_events(stream, int(ts[0])), init_box, int(ts[0]))
-        yield int(ts[0]), self.box, time.perf_counter() - start
+        yield int(ts[0]), TrackedBox(self.box, 1.0, "tracked"), time.perf_counter() - start
         yield from self.follow(stream, ts)
 
     def init_sequence(self, sequence, stream: EventStream, box, t_us: int) -> str:
@@ -456,7 +456,7 @@ class SiamEventTracker(EventTracker):
         stream = sequence.events()
         start = time.perf_counter()
         template = self.init_sequence(sequence, stream, box, int(ts[0]))
-        first = (int(ts[0]), self.box, time.perf_counter() - start)
+        first = (int(ts[0]), TrackedBox(self.box, 1.0, "tracked"), time.perf_counter() - start)
         return self.collect(itertools.chain([first], self.follow(stream, ts)), template=template)
 
     def collect(self, rows, **info) -> TrackResult:
