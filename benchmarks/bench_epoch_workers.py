@@ -10,7 +10,7 @@ batches took and the ratio. Epoch 0 is the same for both: its worker starts empt
 In training the worker runs beside the network, so its time shows only where it exceeds the
 network's step (about 0.3 s for the ``fast`` preset with the teacher on this CPU).
 
-    python benchmarks/bench_epoch_workers.py --data ../out/train_sim [--epochs 2] [--steps 1000]
+    python benchmarks/bench_epoch_workers.py --data out/train_sim [--epochs 2] [--steps 1000]
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ def epoch_seconds(dataset: PairDataset, epochs: int, steps: int, keep_worker: bo
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, default=REPO_ROOT.parent / "out" / "train_sim",
+    parser.add_argument("--data", type=Path, default=REPO_ROOT / "out" / "train_sim",
                         help="simulated real-video dataset with splits.json (siamevent simulate ../shared/data/train)")
     parser.add_argument("--split", default="train")
     parser.add_argument("--epochs", type=int, default=2)

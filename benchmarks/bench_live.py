@@ -1,7 +1,7 @@
 """Live tracking latency: a dense recording served by ``siamevent replay``, tracked through ``dv://``.
 
 By default the recording is the shared video ``otb_crossing`` turned into events
-(``/work/out/shared_sim/otb_crossing`` when that simulated dataset exists, else
+(``out/shared_sim/otb_crossing`` when that simulated dataset exists, else
 ``siamevent simulate`` into the work folder), written to AEDAT 4 with dv-processing,
 so the server reads a camera-format file. For each speed it starts ``siamevent
 replay --speed S`` on a free loopback port and runs the live loop
@@ -23,7 +23,7 @@ to back with the same tracker, so the two can be compared within one run.
 
 The init box is the sequence's first GT row, used at the first event; the figures are about speed, not accuracy.
 
-    python benchmarks/bench_live.py [--speeds 1 4] [--every-ms 40] [--threads 1] [--backend torch|onnx] [--work /tmp/bench_live]
+    python benchmarks/bench_live.py [--speeds 1 4] [--every-ms 40] [--threads 1] [--backend torch|onnx] [--work $OUT/bench_live]
     python benchmarks/bench_live.py --recording REC.aedat4 --init x,y,w,h
     python benchmarks/bench_live.py --recording SEQ/events.h5 --init x,y,w,h --aedat4
 
@@ -47,7 +47,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("SIAMEVENT_DATA", REPO.parent / "shared" / "data"))
 DEFAULT_VIDEO = SHARED / "frames" / "otb_crossing"
-SIMULATED = Path("/work/out/shared_sim/otb_crossing")
+SIMULATED = REPO / "out" / "shared_sim" / "otb_crossing"
 
 
 def free_port() -> int:

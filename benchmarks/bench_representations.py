@@ -14,8 +14,8 @@ also compiles the numba kernels.
 ``--compare-with`` adds the EST rows of another version of ``fast.py`` to the
 same round-robin, a same-process A/B on the same events:
 
-    git show HEAD:src/siamevent/representations/fast.py > /tmp/fast_before.py
-    python benchmarks/bench_representations.py --compare-with /tmp/fast_before.py
+    git show HEAD:src/siamevent/representations/fast.py > $OUT/fast_before.py
+    python benchmarks/bench_representations.py --compare-with $OUT/fast_before.py
 """
 
 from __future__ import annotations

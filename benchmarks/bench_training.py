@@ -13,7 +13,7 @@ far less than wall time. The ``reload`` row draws the same pairs from a source t
 re-reads each pair's ``events.h5`` (what the old 8-sequence cache did for most pairs
 of a 43-sequence split), for the ratio against today's in-memory source.
 
-    python benchmarks/bench_training.py --data ../out/train_sim [--steps 12] [--batch 8] [--threads 2]
+    python benchmarks/bench_training.py --data out/train_sim [--steps 12] [--batch 8] [--threads 2]
 """
 
 from __future__ import annotations
@@ -107,7 +107,7 @@ def preload(sampler: PairSampler) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, default=REPO_ROOT.parent / "out" / "train_sim",
+    parser.add_argument("--data", type=Path, default=REPO_ROOT / "out" / "train_sim",
                         help="simulated real-video dataset with splits.json (siamevent simulate ../shared/data/train)")
     parser.add_argument("--split", default="train")
     parser.add_argument("--steps", type=int, default=12, help="timed steps per row (default 12)")

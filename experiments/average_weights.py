@@ -3,7 +3,7 @@
 Floating-point tensors (weights and BatchNorm statistics) are averaged; integer ones (BatchNorm's
 batch counter) come from the first checkpoint, as does the config.
 
-    python experiments/average_weights.py --out /work/out/soup/A.pt runs/x/best.pt runs/x/last.pt
+    python experiments/average_weights.py --out $OUT/soup/A.pt runs/x/best.pt runs/x/last.pt
 """
 
 from __future__ import annotations

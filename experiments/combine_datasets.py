@@ -6,8 +6,8 @@ set, named ``<name>`` for the first set and ``<name>@<tag>`` for the others, and
 ``splits.json`` whose split lists all of them. Training on it draws a realisation at random
 with each pair; validation keeps to the first set's own split.
 
-    python experiments/combine_datasets.py --out /work/out/train_mix \\
-        /work/out/train_sim c10=/work/out/train_sim_c10 c22=/work/out/train_sim_c22
+    python experiments/combine_datasets.py --out $OUT/train_mix \\
+        $OUT/train_sim c10=$OUT/train_sim_c10 c22=$OUT/train_sim_c22
 """
 
 from __future__ import annotations

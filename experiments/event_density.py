@@ -6,7 +6,7 @@ the GT box, and prints per sequence the window length and the median and 90th-pe
 events per pixel. It measures how far a dataset's input sits from the densities the network
 was trained on (docs/tracking.md, "One update").
 
-    python experiments/event_density.py /work/out/shared_sim /work/out/gen_test
+    python experiments/event_density.py $OUT/shared_sim $OUT/gen_test
 """
 
 from __future__ import annotations

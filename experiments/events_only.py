@@ -5,7 +5,7 @@ Each sequence's ``events.h5`` is tracked by ``siamevent.pipelines.track_input`` 
 the GT timestamps: no frames, so no edge initialisation. Scored against the GT as
 ``siamevent evaluate`` scores (init row left out).
 
-    python experiments/events_only.py --dataset /work/out/val_sim --out /tmp/events_only
+    python experiments/events_only.py --dataset $OUT/val_sim --out $OUT/events_only
 """
 
 from __future__ import annotations

@@ -4,8 +4,8 @@ Each argument names a row and where it comes from, ``LABEL=OUT_DIR/results.json:
 (``:TRACKER`` may be left out when the run scored one tracker only). Rows keep the given
 order; the per-sequence columns are the sequences of the first row.
 
-    python experiments/merge_results.py "SiamEvent (real)=/work/out/eval/val_real/results.json:siamevent" \\
-        "SiamFC (real)=/work/out/eval/val_real/results.json:siamfc" ...
+    python experiments/merge_results.py "SiamEvent (real)=$OUT/eval/val_real/results.json:siamevent" \\
+        "SiamFC (real)=$OUT/eval/val_real/results.json:siamfc" ...
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ first, the same for the previous GT box itself (a tracker that never moves).
 updates counts, while a lost target costs at most H - 1 rows; the floor is then the GT box of
 the last restart, kept.
 
-    python experiments/one_step.py --dataset /work/out/val_sim --weights shipped=src/siamevent/weights/fast/model.pt other=runs/x/best.pt \
+    python experiments/one_step.py --dataset $OUT/val_sim --weights shipped=src/siamevent/weights/fast/model.pt other=runs/x/best.pt \
         --siamfc "SiamFC frames=src/siamevent/weights/siamfc/model.pt"
 
 ``--siamfc`` scores SiamFC on the clean frames the same way (the frame of each GT row), with the

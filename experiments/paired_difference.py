@@ -6,7 +6,7 @@ difference, then the mean difference with its standard error over sequences and 
 from resampling the sequences (paired bootstrap). An interval that holds 0 means these sequences
 cannot tell the two apart.
 
-    python experiments/paired_difference.py /work/out/s12/tre4/rd6to10/results.json /work/out/s12/tre4/s9/results.json
+    python experiments/paired_difference.py $OUT/tre4/rd6to10/results.json $OUT/tre4/s9/results.json
     python experiments/paired_difference.py OUT/results.json OUT/results.json --tracker siamevent --tracker-b siamfc
 """
 

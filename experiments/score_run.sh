@@ -1,16 +1,16 @@
 #!/usr/bin/env bash
-# Score a long training run by the rule the shipped fast weights were chosen by (docs/results.md,
-# sessions 10-16): the uniform average of its validation checkpoints of steps 6,000-10,000, tracked
-# on val under TRE with 4 segments, paired per video against the shipped weights' results.
+# Score a long training run by the rule the shipped fast weights were chosen by: the uniform average
+# of its validation checkpoints of steps 6,000-10,000, tracked on val under TRE with 4 segments,
+# paired per video against a baseline's results.
 #
 #   bash experiments/score_run.sh RUN_DIR [VAL_DATASET] [OUT_DIR] [BASELINE_RESULTS] [TRACKER_SETTINGS]
 #
 # RUN_DIR is a `siamevent train --out` folder run with train.keep_val_checkpoints=true and
-# --val-every 1000. The defaults are the paths of docs/results.md: VAL_DATASET /work/out/val_sim,
-# OUT_DIR /work/out/s15/tre4, BASELINE_RESULTS /work/out/s12/tre4/rd6to10/results.json (made by
-# `python experiments/tracker_variants.py --dataset /work/out/val_sim --out /work/out/s12/tre4
-# --workers 2 --protocol tre --segments 4 '{"rd6to10":{}}'`). The average is written to
-# ${SOUP_DIR:-/work/out/soup}/NAME_6to10.pt, NAME being RUN_DIR's last component. TRACKER_SETTINGS
+# --val-every 1000. Defaults (inside the repository's git-ignored out/): VAL_DATASET out/val_sim,
+# OUT_DIR out/tre4, BASELINE_RESULTS out/tre4/baseline/results.json, made with the shipped weights by
+# `python experiments/tracker_variants.py --dataset out/val_sim --out out/tre4 --workers 2
+# --protocol tre --segments 4 '{"baseline":{}}'`. The average is written to
+# ${SOUP_DIR:-out/soup}/NAME_6to10.pt, NAME being RUN_DIR's last component. TRACKER_SETTINGS
 # are tracker settings the run validated with (its --val-tracker-set), as JSON object members:
 # '"motion_compensation": true'. STEPS (environment) names other checkpoints to average, e.g. a run
 # at batch 16 that sees the same pairs by step 5,000: STEPS="3000 3500 4000 4500 5000" (the
@@ -21,9 +21,9 @@ if [ $# -lt 1 ]; then
     exit 2
 fi
 RUN_DIR=${1%/}
-VAL=${2:-/work/out/val_sim}
-OUT=${3:-/work/out/s15/tre4}
-BASELINE=${4:-/work/out/s12/tre4/rd6to10/results.json}
+VAL=${2:-out/val_sim}
+OUT=${3:-out/tre4}
+BASELINE=${4:-out/tre4/baseline/results.json}
 SETTINGS=${5:+, $5}
 if [ -n "${STEPS:-}" ]; then
     read -r -a STEP_LIST <<< "$STEPS"
@@ -46,7 +46,7 @@ if [ ! -f "$BASELINE" ]; then
     exit 1
 fi
 HERE=$(cd "$(dirname "$0")" && pwd)
-SOUP=${SOUP_DIR:-/work/out/soup}/$NAME.pt
+SOUP=${SOUP_DIR:-out/soup}/$NAME.pt
 mkdir -p "$(dirname "$SOUP")"
 python "$HERE/average_weights.py" --out "$SOUP" "${CHECKPOINTS[@]}"
 python "$HERE/tracker_variants.py" --dataset "$VAL" --out "$OUT" --workers 2 --protocol tre --segments 4 \

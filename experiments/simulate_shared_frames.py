@@ -5,7 +5,7 @@ simulator (thresholds 0.15, ideal sensor), automatic upsampling (240 fps below
 100 fps) and blur_8/blur_16, on each folder of ``$SIAMEVENT_DATA/frames`` (default
 ``../shared/data``) and on ``simulator/vid2e_camera_pan``, then prints a table.
 
-    python experiments/simulate_shared_frames.py --out /work/out/shared_sim
+    python experiments/simulate_shared_frames.py --out $OUT/shared_sim
 """
 
 from __future__ import annotations
@@ -31,8 +31,8 @@ def shared_inputs(data_dir: Path) -> list[Path]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--out", type=Path, default=REPO_ROOT.parent / "out" / "shared_sim",
-        help="dataset directory to write, outside the repository (default: ../out/shared_sim)",
+        "--out", type=Path, default=REPO_ROOT / "out" / "shared_sim",
+        help="dataset directory to write (default: out/shared_sim, git-ignored)",
     )
     parser.add_argument(
         "--data", type=Path,

@@ -19,7 +19,7 @@ This script measures the same four quantities with the shipped weights:
 4. the baselines (Mitrokhin, CSRT and KCF on event frames) on the RPG sequences,
    in the same process, for the ratios.
 
-    python experiments/speed.py --out /tmp/speed [--weights PATH] [--config fast] [--video DIR] [--frames 60]
+    python experiments/speed.py --out $OUT/speed [--weights PATH] [--config fast] [--video DIR] [--frames 60]
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The floor a tracker must clear: the init box kept for every row, scored as ``siamevent evaluate`` scores.
 
-    python experiments/still_box.py --dataset /work/out/val_sim
+    python experiments/still_box.py --dataset $OUT/val_sim
 """
 
 from __future__ import annotations

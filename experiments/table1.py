@@ -3,7 +3,7 @@
 Runs on every dataset given (e.g. the sequences simulated from ../shared/data/frames and a
 generated test set); each must hold frames/, blur_8/, blur_16/ for the siamfc rows.
 
-    python experiments/table1.py --datasets /work/out/shared_sim --out /tmp/table1
+    python experiments/table1.py --datasets $OUT/shared_sim --out $OUT/table1
 """
 
 from __future__ import annotations

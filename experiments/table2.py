@@ -1,6 +1,6 @@
 """Table II analogue: the real RPG clip, five annotated objects, one column per object.
 
-    python experiments/table2.py --out /tmp/table2 [--trackers mitrokhin,csrt,kcf] [--weights PATH]
+    python experiments/table2.py --out $OUT/table2 [--trackers mitrokhin,csrt,kcf] [--weights PATH]
 """
 
 from __future__ import annotations

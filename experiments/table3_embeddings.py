@@ -2,7 +2,7 @@
 
     WEIGHTS_DIR/{count1,count2,voxel2,est}/model.pt
 
-    python experiments/table3_embeddings.py --dataset DIR --weights-dir WEIGHTS_DIR --out /tmp/table3
+    python experiments/table3_embeddings.py --dataset DIR --weights-dir WEIGHTS_DIR --out $OUT/table3
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ are never used.
 Runs that already finished are read back, an interrupted one is resumed, so the
 script can be restarted at any time:
 
-    python experiments/table3_real.py --data ../out/train_sim --init-backbone runs/siamfc_real/best.pt \\
+    python experiments/table3_real.py --data out/train_sim --init-backbone runs/siamfc_real/best.pt \\
         --out runs/table3_real [--steps 300] [--variants count1 count2 voxel2 est count2-mean ...]
 """
 

@@ -1,6 +1,6 @@
 """Table IV: SiamEvent without target edge initialisation and without the edge detector.
 
-    python experiments/table4_ablation.py --dataset DIR --out /tmp/table4 [--weights PATH]
+    python experiments/table4_ablation.py --dataset DIR --out $OUT/table4 [--weights PATH]
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ Each variant is a label and a mapping of ``siamevent`` tracker options: ``weight
 ``--tracker siamfc`` (or ``siamfc-blur8``, ``siamfc-blur16``) scores the SiamFC-on-frames baseline's
 variants instead: ``weights``, ``config`` (its preset, default ``paper``) and ``TrackerConfig`` fields.
 
-    python experiments/tracker_variants.py --dataset /work/out/shared_sim --out /tmp/variants \\
+    python experiments/tracker_variants.py --dataset $OUT/shared_sim --out $OUT/variants \\
         '{"cap015": {"max_search_density": 0.15}, "gate": {"min_peak_logit": 0.0}}'
 """
 

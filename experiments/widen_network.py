@@ -13,7 +13,7 @@ is one of the old channels, so the widened network gives the same responses at t
 * conv5's two copies of a channel are scaled by cos(a) and sin(a) (a near 45 degrees) through
   its BatchNorm, so that the cross-correlation, a sum over channels of products, is unchanged.
 
-    python experiments/widen_network.py --out /work/out/cand/siamfc_166d1a3_w05.pt /work/out/cand/siamfc_166d1a3.pt
+    python experiments/widen_network.py --out $OUT/cand/siamfc_166d1a3_w05.pt $OUT/cand/siamfc_166d1a3.pt
 """
 
 from __future__ import annotations
