@@ -2,8 +2,8 @@
 
 A loader worker holds what it has read: the sequences, their decoded frames and the edge
 initialisations of the templates it has drawn. ``train()`` keeps its worker from epoch to epoch
-(``persistent_workers``); before session 15 every epoch forked a new one, which read and
-simulated all of that again. This draws the batches of the real-video recipe (the shipped run's
+(``persistent_workers``) rather than forking a new one every epoch, which would read and
+simulate all of that again. This draws the batches of the real-video recipe (the shipped run's
 pairs, frames for the teacher included) through one loader worker, with no network, for a few
 epochs both ways, one after the other in one process, and prints the seconds each epoch's
 batches took and the ratio. Epoch 0 is the same for both: its worker starts empty either way.

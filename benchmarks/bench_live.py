@@ -13,9 +13,9 @@ replay --speed S`` on a free loopback port and runs the live loop
 * update p99 wall / cpu: an update's wall time against its thread's CPU time (a wide gap: waiting for a core);
 * the replay server's send lag p99 (how late it sent events against their schedule);
 * CPU seconds of the three processes over the run (the server, the child reader, the tracking
-  process, all threads of each) against its wall time: on two cores they compete for CPU. (Until
-  session 8 the server was dv-processing's ``NetworkWriter``, which kept a core busy at any event
-  rate; it is now siamevent's own socket server, ``siamevent.live.server``.)
+  process, all threads of each) against its wall time: on two cores they compete for CPU. (The
+  server is siamevent's own socket server, ``siamevent.live.server``; dv-processing's
+  ``NetworkWriter`` kept a core busy at any event rate.)
 
 Each speed runs once per ``--readers`` entry: the input read in a child process (``process``, the
 default of ``siamevent track dv://...``) and on a thread of the tracking process (``thread``), back

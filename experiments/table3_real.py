@@ -35,9 +35,9 @@ REAL_PAIR_SETTINGS = (
 PAIRS_PER_STEP = 8
 SHIPPED_FAST = REPO_ROOT / "src" / "siamevent" / "weights" / "fast" / "model.pt"
 #: name -> (settings beyond the shared ones, start: "siamfc" = --init-backbone, "scratch", or a checkpoint).
-#: Every variant names its input normalisation: the ``fast`` preset's default changed to "mean"
-#: in session 4, and a variant must mean the same run whenever it is rerun.
-#: the `fast` preset's network since session 4; most variants change one thing of it
+#: Every variant names its input normalisation, so that a variant means the same run whenever it
+#: is rerun, whatever the preset's default.
+#: the `fast` preset's network; most variants change one thing of it
 COUNT2_MEAN = ["model.representation=count2", "model.input_norm=mean"]
 
 
@@ -103,15 +103,14 @@ VARIANTS = {
     "count2-mean-r2": ([*COUNT2_MEAN, "train.label_radius=2"], "siamfc"),
     "count2-mean-r1-seed1": ([*COUNT2_MEAN, "train.label_radius=1", "train.seed=1"], "siamfc"),
     "count2-mean-r05": ([*COUNT2_MEAN, "train.label_radius=0.5"], "siamfc"),
-    # the session-7 weights (stage 3, R = 1) trained on with the centre cell alone as the target
+    # the shipped weights trained on with the centre cell alone as the target
     "shipped-r05": ([*COUNT2_MEAN, "train.label_radius=0.5"], str(SHIPPED_FAST)),
-    # (run in session 7 from the session 4-6 weights, which SHIPPED_FAST then named; its best.pt ships since)
+    # (run from earlier weights, which SHIPPED_FAST then named)
     "shipped-r1": ([*COUNT2_MEAN, "train.label_radius=1"], str(SHIPPED_FAST)),
-    # (session 8) soft Gaussian labels of sigma 1 and 0.7 cells instead of a disc
+    # soft Gaussian labels of sigma 1 and 0.7 cells instead of a disc
     "count2-mean-g1": ([*COUNT2_MEAN, "train.label_sigma=1"], "siamfc"),
     "count2-mean-g07": ([*COUNT2_MEAN, "train.label_sigma=0.7"], "siamfc"),
-    # (session 8, from the stage-3 weights that ship since session 7) R = 1 on, with and without
-    # the flips and search-event dropout of session 5's stage 3
+    # from the shipped weights: R = 1 on, with and without the flips and search-event dropout
     "stage3-r1": ([*COUNT2_MEAN, "train.label_radius=1"], str(SHIPPED_FAST)),
     "stage3-g1": ([*COUNT2_MEAN, "train.label_sigma=1"], str(SHIPPED_FAST)),
     "stage3-r1-aug": ([*COUNT2_MEAN, "train.label_radius=1", "train.pairs.flip_prob=0.5",

@@ -1,7 +1,7 @@
 """Scale head: the target's size change, read at every response cell.
 
 The ``fast`` preset searches one scale: its network cannot tell scales apart by
-its response peaks (docs/results.md, sessions 5 and 11), so the box keeps its first
+its response peaks (three scales did not help on `val`), so the box keeps its first
 size. This head regresses the size instead, as SiamRPN's and SiamFC++'s box
 branches do, from what the response head throws away: the **depthwise**
 correlation of template and search features (one map per channel, not their sum)

@@ -167,13 +167,13 @@ _PRESETS = {
     # The density cap keeps real videos' dense windows near the densities the shipped
     # network was trained on (docs/tracking.md, "One update"). A cosine window a little
     # stronger than the paper's 0.176 was chosen on `val` with the shipped weights
-    # (docs/results.md, "Session 8"). A window too sparse to fill the cap reaches back up to
-    # 300 ms for the search (small or slow targets; chosen on `val`, docs/results.md, "Session 11").
+    # (docs/results.md, "What was tried"). A window too sparse to fill the cap reaches back up to
+    # 300 ms for the search (small or slow targets; chosen on `val`).
     # The shipped network's scale head moves the size by 5 % of its estimate per update (chosen on
-    # `val`, docs/results.md, "Session 21"); a network without the head keeps its first size.
+    # `val`); a network without the head keeps its first size.
     # The template moves 1 % of the way toward each located update's target region (chosen on `val`
-    # with the shipped weights, docs/results.md, "Session 24"). An online correlation filter on the
-    # search features takes a fifth of the map (chosen on `val`, docs/results.md, "Session 26").
+    # with the shipped weights). An online correlation filter on the
+    # search features takes a fifth of the map (chosen on `val`).
     "fast": {"num_scales": 1, "max_search_density": 0.15, "window_influence": 0.22, "search_reach_us": 300_000,
              "scale_head_lr": 0.05, "template_update_rate": 0.01, "online_filter_weight": 0.2},
 }

@@ -8,7 +8,7 @@ constant baked into it (one export serves every target):
   then the cross-correlation head with ``zf`` as the convolution kernel), with a
   scale head also ``scales (S, 2, R, R)`` (:mod:`siamevent.models.scale_head`), and
   ``features (S, K, F, F)``, the search backbone's output, which the online correlation
-  filter learns from (``TrackerConfig.online_filter_weight``; exports before session 26
+  filter learns from (``TrackerConfig.online_filter_weight``; exports of older versions
   lack it). onnxruntime runs only what the fetched outputs need.
 
 The batch axis of ``x`` is dynamic, so one export serves 1 or 3 scales. The
@@ -146,7 +146,7 @@ class OnnxBranches:
         outputs = {output.name for output in self._search.get_outputs()}
         #: the search graph also gives the scale head's maps (an export of a network with one)
         self.has_scale_head = "scales" in outputs
-        #: the search graph also gives the search features (exports since session 26)
+        #: the search graph also gives the search features (older exports do not)
         self.has_features = "features" in outputs
 
     @classmethod

@@ -347,10 +347,10 @@ def _fast() -> ExperimentConfig:
         # grows by that factor to start from the same logit range (0.001 left it training
         # from near-zero responses: docs/training.md).
         # count2 with the "mean" input normalisation: the best embedding and normalisation on the
-        # real-video val split at an equal budget (docs/results.md, "Table III on real video"), and
-        # 3.5x cheaper to train than EST on real windows (docs/training.md, "Throughput").
-        # The scale head of the shipped network (session 21), so that --init-weights of the shipped
-        # weights fits; it learns from search regions cut for a wrong size (docs/results.md, "Session 21").
+        # real-video val split at an equal budget (docs/results.md, "Table III"), and
+        # 3.5x cheaper to train than EST on real windows (docs/training.md, "Training on real video").
+        # The scale head of the shipped network, so that --init-weights of the shipped weights fits;
+        # it learns from search regions cut for a wrong size (docs/results.md, "What was tried").
         model=ModelConfig(representation="count2", input_norm="mean", exemplar_size=111, instance_size=223,
                           width_mult=0.25, head_scale=0.01, scale_head=True),
         train=TrainConfig(epochs=20, epoch_size=1000, batch_size=8, lr_initial=1e-2, lr_final=1e-4,
