@@ -11,6 +11,7 @@ so ``import siamevent`` and ``siamevent info`` stay fast.
 
 from siamevent.errors import SiamEventError
 
-__version__ = "0.1.0"
+# the one place the version is written: pyproject.toml reads it, `siamevent --version` shows it
+__version__ = "0.2.0"
 
 __all__ = ["SiamEventError", "__version__"]

@@ -28,7 +28,8 @@ def create_opencv_tracker(algorithm: str):
         if factory is not None:
             return factory()
     raise TrackingError(
-        f"this OpenCV build ({cv2.__version__}) has no {factory_name}; install opencv-contrib-python-headless"
+        f"the {algorithm} tracker needs OpenCV's contrib modules, which this cv2 ({cv2.__version__}) lacks: "
+        "pip uninstall opencv-python opencv-python-headless && pip install opencv-contrib-python-headless"
     )
 
 
