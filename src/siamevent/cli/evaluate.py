@@ -20,7 +20,8 @@ def register(subparsers) -> None:
     parser.add_argument("--dataset", required=True, metavar="DIR", help="directory of sequence directories")
     parser.add_argument("--trackers", required=True, metavar="NAMES",
                         help="comma-separated tracker names (siamevent, siamfc, siamfc-blur8, siamfc-blur16, "
-                        "mitrokhin, csrt, kcf, csrt-frames, kcf-frames)")
+                        "mitrokhin, csrt, kcf, csrt-frames, kcf-frames), a Tracker class of your own as "
+                        "module:Class, or a name of the siamevent.trackers entry-point group")
     parser.add_argument("--out", required=True, metavar="OUT", help="output directory")
     parser.add_argument("--workers", type=int, default=2, metavar="N",
                         help="parallel worker processes over sequences (default 2)")
@@ -46,7 +47,31 @@ def register(subparsers) -> None:
     parser.add_argument("--overwrite", action="store_true",
                         help="replace the results of another evaluation in OUT (default: resume them when "
                              "OUT/evaluate_settings.json matches this run's settings, refuse otherwise)")
+    add_scoring_options(parser)
+    parser.add_argument("--shard", default=None, metavar="K/N",
+                        help="run only shard K (from 0) of N: every N-th sequence of the sorted list from the "
+                             "K-th, for a job array; shards may run at once into the same OUT, and the same "
+                             "command without --shard then reuses their results and writes results.json")
     parser.set_defaults(func=run, output_folders=("out",))
+
+
+def add_scoring_options(parser) -> None:
+    """The scoring and export options ``evaluate`` and ``score`` share."""
+    parser.add_argument("--first-row", choices=("skip", "gt"), default=None,
+                        help="the first (init) row: left out of the scores (skip, the default) or scored as the "
+                             "GT box (gt: got10k's ExperimentOTB rule)")
+    parser.add_argument("--export", choices=("got10k",), default=None,
+                        help="also write the results in got10k's OTB layout under OUT/got10k/ (1-based boxes, "
+                             "times/, performance.json), read unchanged by got10k's and pysot's toolkits")
+
+
+def first_row_rule(args) -> str:
+    """``--first-row``, or ``--include-first``'s rule (the first row as written)."""
+    from siamevent.errors import SiamEventError
+
+    if args.first_row is not None and args.include_first:
+        raise SiamEventError("--include-first and --first-row both say what to do with the first row; give one")
+    return args.first_row or ("keep" if args.include_first else "skip")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -58,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
     from siamevent.evaluation.registry import parse_tracker_names
     from siamevent.evaluation.report import overall_table
     from siamevent.evaluation.streaming import StreamingOptions
+    from siamevent.shards import Shard
     from siamevent.tracking.config import parse_tracker_overrides
 
     names = parse_tracker_names(args.trackers)
@@ -73,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
         for name in ("siamfc", "siamfc-blur8", "siamfc-blur16"):
             options[name] = {"weights": args.siamfc_weights}
     sequences = [s.strip() for s in args.sequences.split(",") if s.strip()] if args.sequences else None
+    shard = Shard.parse(args.shard) if args.shard else None
 
     def report_failure(tracker: str, message: str) -> None:
         print(f"siamevent evaluate: {tracker} failed: {message}", file=sys.stderr)
@@ -80,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     result = run_experiment(
         args.dataset, names, args.out, workers=args.workers, sequences=sequences,
         streaming=StreamingOptions(speed_factor=args.speed_factor) if args.streaming else None,
-        tracker_options=options, skip_first=not args.include_first, protocol=protocol,
+        tracker_options=options, first_row=first_row_rule(args), protocol=protocol, shard=shard, export=args.export,
         progress=sys.stderr.isatty(), on_failure=report_failure, overwrite=args.overwrite,
         on_resume=lambda count: print(f"resuming {args.out}: {count} result(s) of the interrupted run reused",
                                       file=sys.stderr),
@@ -95,5 +122,8 @@ def run(args: argparse.Namespace) -> int:
         if streamed:
             print("\nstreaming:")
             print(overall_table(streamed))
-    print(f"results: {args.out}/results.json, {args.out}/results.md")
+    where = f"{args.out}/shards/{shard.label}" if shard is not None else args.out
+    print(f"results: {where}/results.json, {where}/results.md")
+    if args.export:
+        print(f"got10k layout: {args.out}/got10k/ (report: {args.out}/got10k/performance.json)")
     return 1 if not result.trackers else 0

@@ -30,6 +30,11 @@ def register(subparsers) -> None:
         help="videos simulated at once, for a folder of videos (default 1)",
     )
     parser.add_argument(
+        "--shard", default=None, metavar="K/N",
+        help="for a folder of videos: simulate only shard K (from 0) of N, every N-th video of the sorted "
+             "list from the K-th, for a job array (the shards may write into the same --out at once)",
+    )
+    parser.add_argument(
         "--threshold", type=float, default=0.15, metavar="C",
         help="contrast threshold in log intensity, ON and OFF (default 0.15, as in the paper)",
     )
@@ -84,6 +89,10 @@ def run(args: argparse.Namespace) -> int:
     )
     if is_video_collection(args.input):
         return run_folder(args, config)
+    if args.shard:
+        from siamevent.errors import SiamEventError
+
+        raise SiamEventError(f"--shard splits a folder of videos; {args.input} is one video")
     start = time.perf_counter()
     video_input = load_video_input(args.input, fps=args.fps)
     sequence = simulate_to_sequence(
@@ -108,11 +117,13 @@ def run_folder(args: argparse.Namespace, config) -> int:
     import sys
 
     from siamevent.data.simulate_folder import simulate_folder
+    from siamevent.shards import Shard
 
     report = simulate_folder(
         args.input, args.out, config, fps=args.fps,
         upsample_fps=0 if args.no_upsample else args.upsample_fps,
         blur_ns=() if args.no_blur else (8, 16), workers=args.workers, overwrite=args.overwrite,
+        shard=Shard.parse(args.shard) if args.shard else None,
     )
     for path in report.removed_staging:
         print(f"removed {path} (staging left by an interrupted run)")

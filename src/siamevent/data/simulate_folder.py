@@ -32,6 +32,7 @@ from siamevent.data.sequence import (
 )
 from siamevent.errors import SequenceError, SiamEventError
 from siamevent.io_utils import atomic_write_text
+from siamevent.shards import Shard
 from siamevent.simulator import SimulatorConfig
 
 def is_video_collection(path: str | os.PathLike) -> bool:
@@ -129,11 +130,14 @@ def simulate_folder(
     workers: int = 1,
     overwrite: bool = False,
     progress: bool = True,
+    shard: Shard | None = None,
 ) -> FolderReport:
     """Simulate every video of ``collection`` into ``out_dir/NAME``; complete ones are skipped.
 
     ``overwrite`` re-simulates videos whose sequence already exists. Failures of single
-    videos are reported in the result (the others still run).
+    videos are reported in the result (the others still run). ``shard`` simulates only its
+    part of the videos (:class:`siamevent.shards.Shard`, by output name), so the shards of a
+    job array may write into the same ``out_dir`` at once.
     """
     collection, out_dir = Path(collection), Path(out_dir)
     if not is_video_collection(collection):
@@ -144,6 +148,9 @@ def simulate_folder(
     names = [output_name(e) for e in entries]
     if len(set(names)) != len(names):
         raise SequenceError(f"{collection}: two entries share a name once extensions are dropped; rename one")
+    if shard is not None:
+        mine = set(shard.select(names))
+        entries, names = [e for e, n in zip(entries, names) if n in mine], [n for n in names if n in mine]
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

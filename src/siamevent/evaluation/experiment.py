@@ -28,11 +28,19 @@ import numpy as np
 
 from siamevent.data.sequence import Dataset, Sequence, write_boxes
 from siamevent.errors import SiamEventError
-from siamevent.evaluation.metrics import Curves, mean_curves, pooled_curves, sequence_curves
+from siamevent.evaluation.metrics import (
+    FIRST_ROW_RULES,
+    Curves,
+    apply_first_row,
+    mean_curves,
+    pooled_curves,
+    sequence_curves,
+)
 from siamevent.evaluation.protocol import Protocol, Run
 from siamevent.evaluation.registry import make_tracker
 from siamevent.evaluation.streaming import StreamingOptions, stream_track
 from siamevent.io_utils import atomic_write_text
+from siamevent.shards import Shard
 from siamevent.threads import one_thread, use_one_thread
 
 
@@ -89,9 +97,13 @@ class ExperimentResult:
     skip_first: bool
     total_fps: dict[str, float]
     protocol: Protocol = Protocol()
+    #: the first-row rule scored (metrics.FIRST_ROW_RULES); ``skip_first`` is ``first_row == "skip"``
+    first_row: str = "skip"
+    #: the boxes scored: ``{(tracker, sequence): {Run: boxes}}``
+    runs: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        out = {"skip_first": self.skip_first, "trackers": {}, "failures": self.failures}
+        out = {"skip_first": self.skip_first, "first_row": self.first_row, "trackers": {}, "failures": self.failures}
         for name, scores in self.trackers.items():
             entry = {
                 "overall": {**scores.overall.scores().to_dict(), "fps": self.total_fps[name]},
@@ -200,11 +212,15 @@ def _fingerprint(value):
 
 
 def experiment_settings(dataset_dir, tracker_names, sequences, tracker_options, skip_first, streaming,
-                        protocol: Protocol = Protocol()) -> dict:
-    """What decides the results; two runs with equal settings may share an --out."""
+                        protocol: Protocol = Protocol(), first_row: str | None = None) -> dict:
+    """What decides the results; two runs with equal settings may share an --out.
+
+    The first-row rule is recorded only when it is ``gt`` (``skip_first`` says the others),
+    so the settings of earlier runs still match.
+    """
     from siamevent import __version__
 
-    return {**protocol.settings(),
+    return {**protocol.settings(), **({"first_row": "gt"} if first_row == "gt" else {}),
         "siamevent_version": __version__,
         "dataset": str(Path(dataset_dir).resolve()),
         "trackers": list(tracker_names),
@@ -242,7 +258,7 @@ def _remove_previous_run(out_dir: Path, tracker_names) -> None:
 
     for name in TOP_LEVEL_OUTPUTS:
         (out_dir / name).unlink(missing_ok=True)
-    for name in {"streaming", *TRACKER_NAMES, *tracker_names}:
+    for name in {"streaming", "shards", "got10k", *TRACKER_NAMES, *tracker_names}:
         folder = out_dir / name
         if folder.is_dir() and not folder.is_symlink():
             shutil.rmtree(folder)
@@ -265,37 +281,65 @@ def prepare_out_dir(out_dir: Path, settings: dict, tracker_names, overwrite: boo
     return previous is not None
 
 
-def _resumed_outcome(out_dir: Path, task: Task, num_rows: int) -> TaskOutcome | None:
-    """The outcome a killed run with the same settings already wrote, if it is whole."""
-    from siamevent.data.sequence import read_boxes
-
+def _result_paths(out_dir: Path, task: Task) -> tuple[Path, Path, Path | None]:
+    """Where ``task``'s boxes, times and (streaming) boxes are written."""
     sequence = Path(task.sequence_dir).name
     stem = task.run.stem(sequence)
-    boxes_path = out_dir / task.tracker / f"{stem}.txt"
-    time_path = out_dir / task.tracker / f"{stem}_time.txt"
-    streaming_path = out_dir / "streaming" / task.tracker / f"{sequence}.txt"
-    if not (boxes_path.is_file() and time_path.is_file()):
-        return None
-    if task.streaming is not None and not streaming_path.is_file():
-        return None
+    streaming = out_dir / "streaming" / task.tracker / f"{sequence}.txt" if task.streaming is not None else None
+    return out_dir / task.tracker / f"{stem}.txt", out_dir / task.tracker / f"{stem}_time.txt", streaming
+
+
+def _read_outcome(out_dir: Path, task: Task, num_rows: int) -> tuple[TaskOutcome | None, str]:
+    """The outcome written for ``task``, if it is whole (one row per GT row), else ``(None, why not)``."""
+    from siamevent.data.sequence import read_boxes
+    from siamevent.evaluation.result_files import read_times
+
+    paths = _result_paths(out_dir, task)
+    missing = [p for p in paths if p is not None and not p.is_file()]
+    if missing:
+        return None, f"{missing[0].name} missing"
+    boxes_path, time_path, streaming_path = paths
     try:
         boxes = read_boxes(boxes_path)
-        compute = np.loadtxt(time_path, dtype=np.float64, ndmin=1)
-        streamed = read_boxes(streaming_path) if task.streaming is not None else None
-    except (SiamEventError, ValueError, OSError):
-        return None
-    if len(boxes) != num_rows or len(compute) != num_rows or (streamed is not None and len(streamed) != num_rows):
-        return None
-    return TaskOutcome(task.tracker, sequence, task.run, boxes=boxes, compute_s=compute, streaming_boxes=streamed)
+        compute = read_times(time_path)
+        streamed = read_boxes(streaming_path) if streaming_path is not None else None
+    except (SiamEventError, ValueError, OSError) as exc:
+        return None, " ".join(str(exc).split())
+    for path, rows in ((boxes_path, boxes), (time_path, compute), (streaming_path, streamed)):
+        if rows is not None and len(rows) != num_rows:
+            return None, f"{path.name} has {len(rows)} rows where the GT has {num_rows}"
+    sequence = Path(task.sequence_dir).name
+    return TaskOutcome(task.tracker, sequence, task.run, boxes=boxes, compute_s=compute,
+                       streaming_boxes=streamed), ""
 
 
-def _write_outcome(out_dir: Path, outcome: TaskOutcome, stem: str) -> None:
-    folder = out_dir / outcome.tracker
-    write_boxes(folder / f"{stem}.txt", outcome.boxes)
-    atomic_write_text(folder / f"{stem}_time.txt",
-                      "".join(f"{t:.6f}\n" for t in outcome.compute_s))
-    if outcome.streaming_boxes is not None:
-        write_boxes(out_dir / "streaming" / outcome.tracker / f"{outcome.sequence}.txt", outcome.streaming_boxes)
+def _move_aside_unusable(out_dir: Path, task: Task, why: str) -> None:
+    """A result file that is about to be tracked anew was not written whole by a run of these settings:
+    keep it, under another name, rather than write over it (one warning line per run)."""
+    from siamevent.evaluation.result_files import move_aside
+
+    paths = [p for p in _result_paths(out_dir, task) if p is not None and (p.is_file() or p.is_symlink())]
+    if paths:
+        moved = [move_aside(path).name for path in paths]
+        warnings.warn(f"{paths[0]}: not a whole result of this evaluation ({why}); kept as "
+                      f"{', '.join(moved)}, tracking anew", stacklevel=3)
+
+
+def _write_outcome(out_dir: Path, outcome: TaskOutcome, task: Task, num_rows: int) -> TaskOutcome:
+    """Write ``outcome``'s files and return them as read back, so a result scores what its files hold
+    (a resumed run then scores the same)."""
+    from siamevent.evaluation.result_files import write_result_boxes, write_times
+
+    boxes_path, time_path, streaming_path = _result_paths(out_dir, task)
+    write_result_boxes(boxes_path, outcome.boxes)
+    write_times(time_path, outcome.compute_s)
+    if streaming_path is not None:
+        write_result_boxes(streaming_path, outcome.streaming_boxes)
+    written, why = _read_outcome(out_dir, task, num_rows)
+    if written is None:
+        raise SiamEventError(f"{boxes_path}: cannot be read back after writing ({why})")
+    written.streaming_updates = outcome.streaming_updates
+    return written
 
 
 def run_experiment(
@@ -313,6 +357,9 @@ def run_experiment(
     overwrite: bool = False,
     on_resume=None,
     protocol: Protocol = Protocol(),
+    first_row: str | None = None,
+    shard: Shard | None = None,
+    export: str | None = None,
 ) -> ExperimentResult:
     """Track, write result files, score, and write ``results.json`` / ``results.md`` / plots.
 
@@ -321,15 +368,37 @@ def run_experiment(
     ``out_dir`` is locked for the run (a second run into it fails at once). If it holds
     another run's results, they are resumed when that run's settings
     (:data:`SETTINGS_FILE`) equal these, replaced with ``overwrite``, and otherwise
-    refused. ``on_resume(count)`` is told how many results were reused.
+    refused. ``on_resume(count)`` is told how many results were reused. A result file
+    that is not reused (not whole, or in an ``out_dir`` of no recorded settings) is moved
+    aside to ``NAME.moved`` with a warning, never written over.
 
     ``protocol`` is OTB's OPE (one run per sequence, the default), TRE (a run from each
     segment's start) or SRE (runs from perturbed init boxes; :mod:`siamevent.evaluation.protocol`);
     only OPE runs the streaming evaluation.
+
+    ``first_row`` (:data:`~siamevent.evaluation.metrics.FIRST_ROW_RULES`) overrides
+    ``skip_first``: ``"gt"`` scores the first row as the GT box, as got10k's OTB report does.
+
+    ``shard`` runs only its part of the sequences (:class:`siamevent.shards.Shard`): shards of
+    one evaluation may run at once into the same ``out_dir``, each writing its scores to
+    ``out_dir/shards/K-of-N/``; the same call without ``shard`` then reuses all their results
+    and writes the evaluation's ``results.json``.
+
+    ``export="got10k"`` also writes the OPE results in got10k's OTB layout under
+    ``out_dir/got10k/`` (:mod:`siamevent.evaluation.export`).
     """
     from siamevent.io_utils import check_output_folder, exclusive_lock, remove_stale_temporaries
 
     out_dir = Path(out_dir)
+    first_row = first_row or ("skip" if skip_first else "keep")
+    if first_row not in FIRST_ROW_RULES:
+        raise SiamEventError(f"--first-row {first_row}: choose from {list(FIRST_ROW_RULES)}")
+    skip_first = first_row == "skip"
+    if export not in (None, "got10k"):
+        raise SiamEventError(f"--export {export}: the one export layout is 'got10k'")
+    if shard is not None and overwrite:
+        raise SiamEventError("--overwrite with --shard would delete the other shards' results; "
+                             "clear --out once before starting the shards")
     if protocol.name != "ope" and streaming is not None:
         raise SiamEventError("the streaming evaluation runs once per sequence (OPE); drop --streaming "
                              "or use --protocol ope")
@@ -337,106 +406,180 @@ def run_experiment(
     chosen, skipped = select_sequences(dataset, sequences)
     tracker_options = tracker_options or {}
     check_output_folder(out_dir, "--out")
-    with exclusive_lock(out_dir / LOCK_FILE, f"--out {out_dir}"):
+    lock = LOCK_FILE if shard is None else f"{LOCK_FILE}.shard-{shard.label}"
+    with exclusive_lock(out_dir / lock, f"--out {out_dir}"):
         settings = experiment_settings(dataset_dir, tracker_names, [s.name for s in chosen], tracker_options,
-                                       skip_first, streaming, protocol)
+                                       skip_first, streaming, protocol, first_row)
         resume = prepare_out_dir(out_dir, settings, tracker_names, overwrite)
-        # a killed run's half-written files (the lock says no writer is alive)
-        for folder in [out_dir, *(out_dir / name for name in tracker_names)]:
-            if folder.is_dir():
-                remove_stale_temporaries(folder)
+        if shard is None:
+            # a killed run's half-written files (the lock says no writer is alive; a shard's lock
+            # does not say that of the other shards, so only the whole run clears them)
+            for folder in [out_dir, *(out_dir / name for name in tracker_names)]:
+                if folder.is_dir():
+                    remove_stale_temporaries(folder)
+        else:
+            chosen = [s for s in chosen if s.name in set(shard.select([q.name for q in chosen]))]
         return _run_locked(dataset_dir, tracker_names, out_dir, chosen, skipped, settings, resume, workers=workers,
-                           streaming=streaming, tracker_options=tracker_options, skip_first=skip_first,
-                           progress=progress, on_failure=on_failure, on_resume=on_resume, protocol=protocol)
+                           streaming=streaming, tracker_options=tracker_options, first_row=first_row,
+                           progress=progress, on_failure=on_failure, on_resume=on_resume, protocol=protocol,
+                           shard=shard, export=export)
 
 
 def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, settings, resume, *, workers,
-                streaming, tracker_options, skip_first, progress, on_failure, on_resume,
-                protocol: Protocol) -> ExperimentResult:
-    from siamevent.evaluation.plots import save_precision_plot, save_success_plot
-    from siamevent.evaluation.report import write_markdown_report
-
+                streaming, tracker_options, first_row, progress, on_failure, on_resume,
+                protocol: Protocol, shard, export) -> ExperimentResult:
     runs_of = {seq.name: protocol.runs(seq.groundtruth) for seq in chosen}
     tasks = [Task(name, dict(tracker_options.get(name, {})), str(seq.path), streaming, run)
              for name in tracker_names for seq in chosen for run in runs_of[seq.name]]
     by_name = {seq.name: seq for seq in chosen}
-    resumed = []
-    if resume:
-        for task in list(tasks):
-            num_rows = len(by_name[Path(task.sequence_dir).name].groundtruth) - task.run.start_row
-            outcome = _resumed_outcome(out_dir, task, num_rows)
-            if outcome is not None:
-                resumed.append(outcome)
-                tasks.remove(task)
-        if on_resume is not None:
-            on_resume(len(resumed))
-    resumed_ids = {id(outcome) for outcome in resumed}
+
+    def num_rows(task: Task) -> int:
+        return len(by_name[Path(task.sequence_dir).name].groundtruth) - task.run.start_row
+
+    resumed, to_track = [], []
+    for task in tasks:
+        outcome, why = _read_outcome(out_dir, task, num_rows(task)) if resume else (None, "no run of these "
+                                                                                   "settings wrote it")
+        if outcome is not None:
+            resumed.append(outcome)
+        else:
+            _move_aside_unusable(out_dir, task, why)
+            to_track.append(task)
+    if resume and on_resume is not None:
+        on_resume(len(resumed))
+    task_of = {(t.tracker, Path(t.sequence_dir).name, t.run): t for t in to_track}
+
+    def written(outcome: TaskOutcome) -> TaskOutcome:
+        task = task_of[(outcome.tracker, outcome.sequence, outcome.run)]
+        return _write_outcome(out_dir, outcome, task, num_rows(task))
+
+    def record_error(outcome: TaskOutcome) -> None:
+        if "\n" in outcome.error:
+            atomic_write_text(out_dir / outcome.tracker / f"{outcome.run.stem(outcome.sequence)}_error.txt",
+                              outcome.error)
+
+    fresh = (outcome if outcome.error is not None else written(outcome)
+             for outcome in _run_all(to_track, workers, progress))
+    result = score_outcomes(itertools.chain(resumed, fresh), tracker_names, chosen, out_dir,
+                            first_row=first_row, protocol=protocol, runs_of=runs_of,
+                            on_failure=on_failure, on_error=record_error)
+    payload = {"dataset": str(Path(dataset_dir).resolve()), "sequences": [s.name for s in chosen],
+               "skipped_sequences": skipped, "settings": settings, "resumed_results": len(resumed),
+               "protocol": protocol.summary(runs_of)}
+    if streaming is not None:
+        payload["streaming_options"] = {"speed_factor": streaming.speed_factor, "min_step_us": streaming.min_step_us}
+    if shard is not None:
+        payload["shard"] = shard.label
+    write_reports(out_dir if shard is None else out_dir / "shards" / shard.label, result, payload,
+                  [s.name for s in chosen], plots=shard is None)
+    if export == "got10k":
+        export_results(out_dir, out_dir / "got10k", tracker_names, chosen, result)
+    return result
+
+
+def score_outcomes(outcomes, tracker_names, chosen, out_dir: Path, *, first_row: str, protocol: Protocol = Protocol(),
+                   runs_of=None, on_failure=None, on_error=None) -> ExperimentResult:
+    """Score ``outcomes`` (each tracker's runs on each of the ``chosen`` sequences).
+
+    A tracker with an error on any run is reported once (``on_failure``) and scored on
+    nothing (a mean over a subset would mislead). ``compute_s=None`` (no time file) gives
+    an fps of NaN.
+    """
+    runs_of = runs_of or {seq.name: [Run()] for seq in chosen}
+    skip_first = first_row == "skip"
+    by_name = {seq.name: seq for seq in chosen}
     failures: dict[str, str] = {}
     scores: dict[str, TrackerScores] = {}
     compute_totals: dict[str, list[float]] = {}
     finished_runs: dict[tuple[str, str], dict[Run, np.ndarray]] = {}
     sequence_compute: dict[tuple[str, str], list[float]] = {}  # updates and their seconds, over all runs
-    for outcome in itertools.chain(resumed, _run_all(tasks, workers, progress)):
+
+    def scored(boxes, gt):
+        pred, _ = apply_first_row(boxes, gt, first_row)
+        return sequence_curves(pred, gt, skip_first=skip_first)
+
+    for outcome in outcomes:
         if outcome.error is not None:
             if outcome.tracker not in failures:
                 first_line = outcome.error.splitlines()[0]
                 failures[outcome.tracker] = f"{outcome.sequence}: {first_line}"
                 if on_failure is not None:
                     on_failure(outcome.tracker, failures[outcome.tracker])
-            if "\n" in outcome.error:
-                atomic_write_text(out_dir / outcome.tracker / f"{outcome.run.stem(outcome.sequence)}_error.txt",
-                                  outcome.error)
+            if on_error is not None:
+                on_error(outcome)
             continue
-        if id(outcome) not in resumed_ids:
-            _write_outcome(out_dir, outcome, outcome.run.stem(outcome.sequence))
         gt = by_name[outcome.sequence].groundtruth
         entry = scores.setdefault(outcome.tracker, TrackerScores())
-        updates = outcome.compute_s[1:]
+        updates = outcome.compute_s[1:] if outcome.compute_s is not None else np.full(len(outcome.boxes) - 1, np.nan)
         for totals in (sequence_compute.setdefault((outcome.tracker, outcome.sequence), [0, 0.0]),
                        compute_totals.setdefault(outcome.tracker, [0, 0.0])):
             totals[0] += len(updates)
             totals[1] += float(updates.sum())
         if outcome.streaming_boxes is not None:
-            entry.streaming[outcome.sequence] = sequence_curves(outcome.streaming_boxes, gt, skip_first=skip_first)
+            entry.streaming[outcome.sequence] = scored(outcome.streaming_boxes, gt)
         runs = finished_runs.setdefault((outcome.tracker, outcome.sequence), {})
         runs[outcome.run] = outcome.boxes
         if protocol.name == "tre" and outcome.run == Run():
-            entry.one_pass[outcome.sequence] = sequence_curves(outcome.boxes, gt, skip_first=skip_first)
+            entry.one_pass[outcome.sequence] = scored(outcome.boxes, gt)
         if len(runs) == len(runs_of[outcome.sequence]):
             entry.sequences[outcome.sequence] = pooled_curves(
-                [(runs[run], gt[run.start_row:]) for run in runs_of[outcome.sequence]], skip_first=skip_first)
+                [(apply_first_row(runs[run], gt[run.start_row:], first_row)[0], gt[run.start_row:])
+                 for run in runs_of[outcome.sequence]], skip_first=skip_first)
+
+    def rate(count, seconds):
+        return count / seconds if seconds > 0 else (float("nan") if np.isnan(seconds) else float("inf"))
+
     # Keep the order the user asked for, and sequences in dataset order.
     ordered = {}
     for name in tracker_names:
-        if name in scores:
+        if name in scores and name not in failures:
             entry = scores[name]
-            entry.fps = {seq: (n / s if s > 0 else float("inf"))
-                         for (tracker, seq), (n, s) in sequence_compute.items() if tracker == name}
+            entry.fps = {seq: rate(n, s) for (tracker, seq), (n, s) in sequence_compute.items() if tracker == name}
             entry.sequences = {s.name: entry.sequences[s.name] for s in chosen if s.name in entry.sequences}
             entry.one_pass = {s.name: entry.one_pass[s.name] for s in chosen if s.name in entry.one_pass}
             entry.streaming = {s.name: entry.streaming[s.name] for s in chosen if s.name in entry.streaming}
-            # A tracker that failed on some sequences is scored on none: partial means would mislead.
             if len(entry.sequences) == len(chosen):
                 ordered[name] = entry
-    total_fps = {name: (n / s if s > 0 else float("inf")) for name, (n, s) in compute_totals.items()}
-    result = ExperimentResult(out_dir, ordered, failures, skip_first, total_fps, protocol)
-    payload = result.to_dict()
-    payload["dataset"] = str(Path(dataset_dir).resolve())
-    payload["sequences"] = [s.name for s in chosen]
-    payload["skipped_sequences"] = skipped
-    payload["settings"] = settings
-    payload["resumed_results"] = len(resumed)
-    payload["protocol"] = protocol.summary(runs_of)
-    if streaming is not None:
-        payload["streaming_options"] = {"speed_factor": streaming.speed_factor, "min_step_us": streaming.min_step_us}
-    atomic_write_text(out_dir / "results.json", json.dumps(payload, indent=2, allow_nan=True) + "\n")
-    write_markdown_report(result, out_dir / "results.md", [s.name for s in chosen])
-    if ordered:
-        of = f" of {protocol.name.upper()}"  # as OTB titles them: "Success plots of OPE"
-        save_success_plot({n: s.overall for n, s in ordered.items()}, out_dir / "success_plot.png", "Success plot" + of)
-        save_precision_plot({n: s.overall for n, s in ordered.items()}, out_dir / "precision_plot.png",
-                            "Precision plot" + of)
+    total_fps = {name: rate(n, s) for name, (n, s) in compute_totals.items()}
+    result = ExperimentResult(out_dir, ordered, failures, skip_first, total_fps, protocol, first_row)
+    result.runs = finished_runs
     return result
+
+
+def write_reports(report_dir: Path, result: ExperimentResult, payload: dict, sequence_names: list[str], *,
+                  plots: bool = True) -> None:
+    """``results.json`` (the scores, then ``payload``), ``results.md`` and, with ``plots``, the two plots."""
+    from siamevent.evaluation.plots import save_precision_plot, save_success_plot
+    from siamevent.evaluation.report import write_markdown_report
+
+    data = {**result.to_dict(), **payload}
+    atomic_write_text(report_dir / "results.json", json.dumps(data, indent=2, allow_nan=True) + "\n")
+    write_markdown_report(result, report_dir / "results.md", sequence_names)
+    if plots and result.trackers:
+        of = f" of {result.protocol.name.upper()}"  # as OTB titles them: "Success plots of OPE"
+        overall = {n: s.overall for n, s in result.trackers.items()}
+        save_success_plot(overall, report_dir / "success_plot.png", "Success plot" + of)
+        save_precision_plot(overall, report_dir / "precision_plot.png", "Precision plot" + of)
+
+
+def export_results(out_dir: Path, export_dir: Path, tracker_names, chosen, result: ExperimentResult,
+                   times: dict | None = None) -> Path:
+    """The scored trackers' runs from row 0 in got10k's OTB layout under ``export_dir``."""
+    from siamevent.evaluation.export import export_got10k
+    from siamevent.evaluation.result_files import read_times
+
+    results = {}
+    for name in tracker_names:
+        if name not in result.trackers:
+            continue
+        results[name] = {}
+        for seq in chosen:
+            if times is not None:
+                seconds = times.get((name, seq.name))
+            else:
+                seconds = read_times(out_dir / name / f"{seq.name}_time.txt")
+            results[name][seq.name] = (result.runs[(name, seq.name)][Run()], seconds)
+    return export_got10k(export_dir, results, {seq.name: seq.groundtruth for seq in chosen})
 
 
 def score_siamevent_variant(dataset_dir, out_dir, options: dict, label: str, *, workers: int = 2,

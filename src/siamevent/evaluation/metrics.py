@@ -35,6 +35,10 @@ PRECISION_AT_PX = 20
 NORMALIZED_PRECISION_THRESHOLDS = np.linspace(0.0, 0.5, 51)
 PAPER_PRECISION_THRESHOLDS = np.linspace(0.0, 1.0, 51)
 SUCCESS_RATE_IOU = 0.5
+#: what scoring does with a result's first row (the init box): ``skip`` leaves it out (the
+#: default; got10k's GOT-10k experiment), ``keep`` scores it as written, ``gt`` scores it
+#: replaced by the GT box (got10k's ``ExperimentOTB.report``: ``boxes[0] = anno[0]``)
+FIRST_ROW_RULES = ("skip", "keep", "gt")
 
 
 def _as_boxes(boxes, name: str) -> np.ndarray:
@@ -175,6 +179,17 @@ class Scores:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def apply_first_row(pred, gt, rule: str) -> tuple[np.ndarray, bool]:
+    """``pred`` as ``rule`` (:data:`FIRST_ROW_RULES`) scores it, and the ``skip_first`` to score it with."""
+    if rule not in FIRST_ROW_RULES:
+        raise SiamEventError(f"first-row rule {rule!r}: choose from {list(FIRST_ROW_RULES)}")
+    pred, gt = _check_pair(pred, gt)
+    if rule == "gt" and len(pred):
+        pred = pred.copy()
+        pred[0] = gt[0]
+    return pred, rule == "skip"
 
 
 def sequence_curves(pred, gt, *, skip_first: bool = True) -> Curves:

@@ -1,8 +1,22 @@
-"""Every tracker the evaluation knows, by the name used on the CLI and in result folders."""
+"""Every tracker the evaluation knows, by the name used on the CLI and in result folders.
+
+Besides the built-in names, a tracker from outside the package runs by name:
+
+* ``module:Class`` (e.g. ``mypkg.mytracker:MyTracker``): ``Class`` in the importable
+  ``module``, a subclass of :class:`~siamevent.tracking.base.Tracker` built with no
+  arguments; the name as written is its name in results and result folders;
+* a name registered in the ``siamevent.trackers`` entry-point group by an installed
+  package (``[project.entry-points."siamevent.trackers"] mytracker = "mypkg.mytracker:MyTracker"``).
+
+The evaluation's worker processes resolve the name again, so the module must be
+importable there too (installed, or on ``PYTHONPATH``).
+"""
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
+from importlib.metadata import entry_points
 
 from siamevent.errors import SiamEventError
 from siamevent.tracking.base import Tracker
@@ -72,19 +86,62 @@ TRACKER_INPUTS: dict[str, str] = {
 }
 
 
+ENTRY_POINT_GROUP = "siamevent.trackers"
+
+
+def _plugin_names() -> dict:
+    return {point.name: point for point in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def _known() -> str:
+    plugins = sorted(set(_plugin_names()) - set(_BUILDERS))
+    return (f"choose from {list(TRACKER_NAMES) + plugins}, or name your own Tracker class as module:Class")
+
+
+def tracker_class(name: str) -> type[Tracker]:
+    """The class of the outside tracker ``name`` (``module:Class`` or an entry point), checked."""
+    point = _plugin_names().get(name)
+    target = point.value if point is not None else name
+    module_name, _, class_name = target.partition(":")
+    if not module_name or not class_name:
+        raise SiamEventError(f"unknown tracker {name!r}; {_known()}")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise SiamEventError(f"tracker {name!r}: cannot import module {module_name!r} ({exc}); install it or put "
+                             "its folder on PYTHONPATH") from exc
+    cls = getattr(module, class_name, None)
+    if cls is None:
+        raise SiamEventError(f"tracker {name!r}: module {module_name!r} has no {class_name!r}")
+    if not (isinstance(cls, type) and issubclass(cls, Tracker)):
+        raise SiamEventError(f"tracker {name!r}: {target} is not a Tracker; subclass "
+                             "siamevent.tracking.base.Tracker (or EventTracker / FrameTracker)")
+    return cls
+
+
 def parse_tracker_names(text: str) -> list[str]:
-    """``"a,b"`` -> ``["a", "b"]``, rejecting unknown names with the list of known ones."""
-    names = [n.strip() for n in text.split(",") if n.strip()]
+    """``"a,b"`` -> ``["a", "b"]``, rejecting unknown names with the list of known ones.
+
+    Outside trackers (``module:Class``, entry points) are imported here, so a missing
+    module or class fails before any tracking.
+    """
+    names = list(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
     if not names:
-        raise SiamEventError(f"--trackers: no tracker named; choose from {list(TRACKER_NAMES)}")
-    unknown = [n for n in names if n not in _BUILDERS]
+        raise SiamEventError(f"--trackers: no tracker named; {_known()}")
+    unknown = [n for n in names if n not in _BUILDERS and ":" not in n and n not in _plugin_names()]
     if unknown:
-        raise SiamEventError(f"--trackers: unknown tracker(s) {unknown}; choose from {list(TRACKER_NAMES)}")
-    return list(dict.fromkeys(names))
+        raise SiamEventError(f"--trackers: unknown tracker(s) {unknown}; {_known()}")
+    for name in names:
+        if name not in _BUILDERS:
+            tracker_class(name)
+    return names
 
 
 def make_tracker(name: str, **options) -> Tracker:
     """A fresh tracker ``name`` with ``options`` passed to its constructor."""
-    if name not in _BUILDERS:
-        raise SiamEventError(f"unknown tracker {name!r}; choose from {list(TRACKER_NAMES)}")
-    return _BUILDERS[name](**options)
+    if name in _BUILDERS:
+        return _BUILDERS[name](**options)
+    tracker = tracker_class(name)(**options)
+    if tracker.name == Tracker.name:
+        tracker.name = name
+    return tracker

@@ -7,6 +7,8 @@ from pathlib import Path
 from siamevent.evaluation.metrics import Scores
 from siamevent.io_utils import atomic_write_text
 
+#: how results.md says what was done with each run's first row (metrics.FIRST_ROW_RULES)
+FIRST_ROW_WORDS = {"skip": "excluded", "keep": "included", "gt": "included as the GT box (got10k's OTB rule)"}
 PAPER_METRICS = (("Success score", "success_score"), ("Precision score", "precision_score"),
                  ("Success rate", "success_rate"))
 
@@ -50,7 +52,7 @@ def experiment_markdown(result, sequence_names: list[str]) -> str:
                 "scaled by 0.8-1.2, their rows pooled per sequence. Every run's first frame (its init box)"),
     }[protocol]
     parts = ["# Evaluation results", "",
-             f"{described} {'excluded' if result.skip_first else 'included'}; "
+             f"{described} {FIRST_ROW_WORDS[result.first_row]}; "
              "precision score = AUC of precision over centre error / GT diagonal in [0, 1] "
              "(see docs/evaluation.md).", ""]
     overall = {name: s.overall.scores() for name, s in result.trackers.items()}
