@@ -399,6 +399,9 @@ def run_experiment(
     if shard is not None and overwrite:
         raise SiamEventError("--overwrite with --shard would delete the other shards' results; "
                              "clear --out once before starting the shards")
+    if shard is not None and export is not None:
+        raise SiamEventError("--export with --shard would export one shard's sequences; export in the merge "
+                             "(the same command without --shard)")
     if protocol.name != "ope" and streaming is not None:
         raise SiamEventError("the streaming evaluation runs once per sequence (OPE); drop --streaming "
                              "or use --protocol ope")
@@ -541,9 +544,7 @@ def score_outcomes(outcomes, tracker_names, chosen, out_dir: Path, *, first_row:
             if len(entry.sequences) == len(chosen):
                 ordered[name] = entry
     total_fps = {name: rate(n, s) for name, (n, s) in compute_totals.items()}
-    result = ExperimentResult(out_dir, ordered, failures, skip_first, total_fps, protocol, first_row)
-    result.runs = finished_runs
-    return result
+    return ExperimentResult(out_dir, ordered, failures, skip_first, total_fps, protocol, first_row, finished_runs)
 
 
 def write_reports(report_dir: Path, result: ExperimentResult, payload: dict, sequence_names: list[str], *,
