@@ -186,3 +186,26 @@ def test_the_docs_example_wraps_an_opencv_tracker_that_evaluate_runs_by_module_a
     assert overall["num_frames"] == 16 and overall["success_score"] > 0.2  # it follows the square, if loosely
     boxes = (out / "mytrackers:OpenCVMIL" / "alpha.txt").read_text().splitlines()
     assert len(boxes) == 10 and len(set(boxes[1:])) > 1  # OpenCV's boxes, not the init box repeated
+
+
+@pytest.mark.parametrize("format, split, box_origin", [("otb", None, 1), ("vot", None, 1), ("got10k", "val", 0)])
+def test_score_takes_a_raw_otb_vot_or_got10k_folder_as_the_gt(tmp_path, format, split, box_origin):
+    """Results as got10k or pysot write them, in the frame of the GT files they read (OTB's and VOT's
+    1-based, GOT-10k's as given), scored against the benchmark folder itself."""
+    import test_benchmark_formats as layouts
+    from siamevent.data.benchmarks import open_benchmark
+
+    root = {"otb": layouts.make_otb, "vot": layouts.make_vot, "got10k": layouts.make_got10k}[format](tmp_path / "gt")
+    (sequence,) = open_benchmark(root, format, split=split)
+    boxes = layouts.gt_rows() + np.random.default_rng(5).normal(0, 3, (layouts.NUM_ROWS, 4)) * [1, 1, 0.5, 0.5]
+    results = tmp_path / "results" / "OtherTracker"
+    results.mkdir(parents=True)
+    np.savetxt(results / f"{sequence.name}.txt", boxes + [box_origin, box_origin, 0, 0], fmt="%.3f", delimiter=",")
+    out = tmp_path / "scores"
+    argv = ["score", "--results", str(tmp_path / "results"), "--dataset", str(root), "--out", str(out),
+            "--box-origin", str(box_origin)] + (["--split", split] if split else [])
+    assert main(argv) == 0
+    scored = json.loads((out / "results.json").read_text())["trackers"]["OtherTracker"]["overall"]
+    expected = evaluate_boxes(np.round(boxes, 3), sequence.groundtruth)
+    for key in ("success_score", "precision_score", "precision_20", "normalized_precision"):
+        assert scored[key] == pytest.approx(getattr(expected, key), abs=1e-9)

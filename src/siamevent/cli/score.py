@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from siamevent.cli.evaluate import add_scoring_options
+from siamevent.cli.evaluate import BENCHMARK_FORMATS, POLYGON_RULES, add_scoring_options
 
 
 def register(subparsers) -> None:
@@ -22,10 +22,12 @@ def register(subparsers) -> None:
                         help="folder of tracker folders (or one tracker's folder)")
     parser.add_argument("--dataset", required=True, metavar="ROOT",
                         help="the GT: a folder of siamevent sequences, or a benchmark folder (OTB, VOT, GOT-10k, ...)")
-    parser.add_argument("--format", default=None, metavar="FORMAT",
-                        help="the benchmark layout of ROOT (default: detected; see docs/datasets.md)")
+    parser.add_argument("--format", default=None, choices=BENCHMARK_FORMATS, metavar="FORMAT",
+                        help="read ROOT as this benchmark's own layout: " + ", ".join(BENCHMARK_FORMATS)
+                        + " (default: a directory of sequence directories, else the layout ROOT has; "
+                        "docs/datasets.md)")
     parser.add_argument("--split", default=None, metavar="NAME", help="only this split of ROOT")
-    parser.add_argument("--polygon-rule", choices=("axis", "area"), default="axis",
+    parser.add_argument("--polygon-rule", choices=POLYGON_RULES, default="axis",
                         help="VOT polygons to boxes: the enclosing axis-aligned box (default) or got10k's "
                              "area-preserving box")
     parser.add_argument("--out", required=True, metavar="OUT", help="folder for the reports")

@@ -3,7 +3,7 @@
 ``score_results(results_dir, dataset, out_dir)`` reads each tracker's result files (the
 layouts of :mod:`siamevent.evaluation.result_files`: ours, got10k's and pysot's), takes the
 ground truth from ``dataset`` (a folder of siamevent sequences, or a benchmark folder read
-in place by :func:`siamevent.data.benchmarks.open_benchmark`), and writes the reports
+in place: :func:`~siamevent.evaluation.experiment.open_dataset`), and writes the reports
 ``evaluate`` writes: ``results.json``, ``results.md`` and the two plots (and, with
 ``export="got10k"``, got10k's layout). It never writes into a tracker's folder.
 """
@@ -13,31 +13,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from siamevent.data.sequence import Dataset
-from siamevent.errors import SequenceError, SiamEventError
-from siamevent.evaluation.experiment import TaskOutcome, export_results, score_outcomes, write_reports
+from siamevent.errors import SiamEventError
+from siamevent.evaluation.experiment import TaskOutcome, export_results, open_dataset, score_outcomes, write_reports
 from siamevent.evaluation.result_files import find_result, read_result
 from siamevent.io_utils import check_output_folder, exclusive_lock
 
 #: ``results.json`` of a score run names the results it scored under this key (so a later score may replace it)
 SCORED_FROM = "scored_from"
 LOCK_FILE = ".siamevent-score.lock"
-
-
-def ground_truth_sequences(root, format: str | None = None, *, split: str | None = None,
-                           polygon_rule: str = "axis") -> list:
-    """The sequences of ``root`` (``name`` and 0-based ``groundtruth`` are what scoring reads)."""
-    if format in (None, "siamevent"):
-        try:
-            return list(Dataset(root, split))
-        except SequenceError:
-            if format == "siamevent":
-                raise
-    try:
-        from siamevent.data.benchmarks import open_benchmark
-    except ImportError:
-        raise SequenceError(f"{root}: holds no siamevent sequence directories") from None
-    return list(open_benchmark(root, format, split=split, polygon_rule=polygon_rule))
 
 
 def tracker_folders(results_dir: Path, names: list[str] | None, sequences: list[str]) -> dict[str, Path]:
@@ -95,7 +78,7 @@ def score_results(results_dir, dataset, out_dir, *, trackers: list[str] | None =
     results_dir, out_dir = Path(results_dir), Path(out_dir)
     if box_origin not in (0, 1):
         raise SiamEventError(f"--box-origin {box_origin}: choose 0 or 1")
-    chosen = ground_truth_sequences(dataset, format, split=split, polygon_rule=polygon_rule)
+    chosen = list(open_dataset(dataset, format, split, polygon_rule))
     if sequences:
         unknown = sorted(set(sequences) - {s.name for s in chosen})
         if unknown:
