@@ -21,18 +21,7 @@ def register(subparsers) -> None:
             "and the success / precision plots."
         ),
     )
-    parser.add_argument("--dataset", required=True, metavar="DIR",
-                        help="directory of sequence directories, or a benchmark in its own layout (--format)")
-    parser.add_argument("--format", default=None, choices=BENCHMARK_FORMATS, metavar="FORMAT",
-                        help="read DIR as this benchmark's own layout: " + ", ".join(BENCHMARK_FORMATS)
-                        + " (default: a directory of sequence directories, else the benchmark layout DIR has; "
-                        "docs/datasets.md)")
-    parser.add_argument("--split", default=None, metavar="NAME",
-                        help="only this split: a benchmark's official one (train, test, ...), or one named in "
-                             "DIR/splits.json")
-    parser.add_argument("--polygon-rule", choices=POLYGON_RULES, default="axis",
-                        help="how VOT polygon GT becomes a box: its axis-aligned bounding box (default) or "
-                             "got10k's area-preserving box (area)")
+    add_dataset_options(parser, "directory of sequence directories, or a benchmark in its own layout (--format)")
     parser.add_argument("--trackers", required=True, metavar="NAMES",
                         help="comma-separated tracker names (siamevent, siamfc, siamfc-blur8, siamfc-blur16, "
                         "mitrokhin, csrt, kcf, csrt-frames, kcf-frames), a Tracker class of your own as "
@@ -68,6 +57,21 @@ def register(subparsers) -> None:
                              "K-th, for a job array; shards may run at once into the same OUT, and the same "
                              "command without --shard then reuses their results and writes results.json")
     parser.set_defaults(func=run, output_folders=("out",))
+
+
+def add_dataset_options(parser, dataset_help: str) -> None:
+    """``--dataset DIR`` and how to read it: the options ``evaluate`` and ``score`` share."""
+    parser.add_argument("--dataset", required=True, metavar="DIR", help=dataset_help)
+    parser.add_argument("--format", default=None, choices=BENCHMARK_FORMATS, metavar="FORMAT",
+                        help="read DIR as this benchmark's own layout: " + ", ".join(BENCHMARK_FORMATS)
+                        + " (default: a directory of sequence directories, else the benchmark layout DIR has; "
+                        "docs/datasets.md)")
+    parser.add_argument("--split", default=None, metavar="NAME",
+                        help="only this split: a benchmark's official one (train, test, ...), or one named in "
+                             "DIR/splits.json")
+    parser.add_argument("--polygon-rule", choices=POLYGON_RULES, default="axis",
+                        help="how VOT polygon GT becomes a box: its axis-aligned bounding box (default) or "
+                             "got10k's area-preserving box (area)")
 
 
 def add_scoring_options(parser) -> None:

@@ -1,10 +1,10 @@
-"""``siamevent score --results DIR --dataset ROOT --out OUT``: score result files already written, by any tracker."""
+"""``siamevent score --results RESULTS --dataset DIR --out OUT``: score result files already written, by any tracker."""
 
 from __future__ import annotations
 
 import argparse
 
-from siamevent.cli.evaluate import BENCHMARK_FORMATS, POLYGON_RULES, add_scoring_options
+from siamevent.cli.evaluate import add_dataset_options, add_scoring_options
 
 
 def register(subparsers) -> None:
@@ -12,27 +12,19 @@ def register(subparsers) -> None:
         "score",
         help="score result folders (ours, got10k's, pysot's) against a dataset's GT, without tracking",
         description=(
-            "Read each tracker's result files under DIR (DIR/<tracker>/<sequence>.txt as evaluate, got10k's "
+            "Read each tracker's result files under RESULTS (RESULTS/<tracker>/<sequence>.txt as evaluate, got10k's "
             "ExperimentOTB and pysot write them, or DIR/<tracker>/<sequence>/<sequence>_001.txt as got10k's "
             "GOT-10k experiment writes them; times from _time.txt or times/), score them against the GT of "
-            "ROOT and write OUT/results.json, OUT/results.md and the success / precision plots."
+            "the dataset and write OUT/results.json, OUT/results.md and the success / precision plots."
         ),
     )
-    parser.add_argument("--results", required=True, metavar="DIR",
+    parser.add_argument("--results", required=True, metavar="RESULTS",
                         help="folder of tracker folders (or one tracker's folder)")
-    parser.add_argument("--dataset", required=True, metavar="ROOT",
-                        help="the GT: a folder of siamevent sequences, or a benchmark folder (OTB, VOT, GOT-10k, ...)")
-    parser.add_argument("--format", default=None, choices=BENCHMARK_FORMATS, metavar="FORMAT",
-                        help="read ROOT as this benchmark's own layout: " + ", ".join(BENCHMARK_FORMATS)
-                        + " (default: a directory of sequence directories, else the layout ROOT has; "
-                        "docs/datasets.md)")
-    parser.add_argument("--split", default=None, metavar="NAME", help="only this split of ROOT")
-    parser.add_argument("--polygon-rule", choices=POLYGON_RULES, default="axis",
-                        help="VOT polygons to boxes: the enclosing axis-aligned box (default) or got10k's "
-                             "area-preserving box")
+    add_dataset_options(parser, "the GT: a directory of sequence directories, or a benchmark in its own layout "
+                                "(OTB, VOT, GOT-10k, ...; --format)")
     parser.add_argument("--out", required=True, metavar="OUT", help="folder for the reports")
     parser.add_argument("--trackers", default=None, metavar="NAMES",
-                        help="comma-separated tracker folder names (default: every folder of DIR holding results)")
+                        help="comma-separated tracker folder names (default: every folder of RESULTS holding results)")
     parser.add_argument("--sequences", default=None, metavar="A,B", help="only these sequences (default: all)")
     parser.add_argument("--box-origin", type=int, choices=(0, 1), default=0,
                         help="the frame of the result boxes: 0-based (default, siamevent's) or 1-based (results "
