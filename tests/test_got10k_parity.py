@@ -98,6 +98,14 @@ def test_got10ks_own_report_over_our_export_gives_our_numbers(tmp_path):
     first = (out / "got10k" / tracker / f"{OTB_NAMES[0]}.txt").read_text().splitlines()[0]
     assert first == ",".join(f"{v:.3f}" for v in Dataset(data)[OTB_NAMES[0]].groundtruth[0] + [1, 1, 0, 0])
 
+    # pysot's Video.load_tracker (STVIR/pysot toolkit/datasets/video.py) reads each line as
+    # list(map(float, line.strip().split(','))): the same files, 1-based, one row per GT row
+    for name in OTB_NAMES:
+        lines = (out / "got10k" / tracker / f"{name}.txt").read_text().splitlines()
+        pysot_boxes = np.array([list(map(float, line.strip().split(","))) for line in lines])
+        np.testing.assert_allclose(pysot_boxes[1:] - [1, 1, 0, 0],
+                                   np.round(Dataset(data)[name].groundtruth[1:] + [20.0004, 0, 0, 0] *
+                                            (np.arange(1, 12) % 2)[:, None], 3), atol=1e-9)
     experiment = got10k_experiment()
     experiment.dataset = OTB(str(otb_fixture(tmp_path / "otb", Dataset(data))), 2015, download=False)
     experiment.result_dir = str(out / "got10k")

@@ -209,3 +209,9 @@ def test_score_takes_a_raw_otb_vot_or_got10k_folder_as_the_gt(tmp_path, format, 
     expected = evaluate_boxes(np.round(boxes, 3), sequence.groundtruth)
     for key in ("success_score", "precision_score", "precision_20", "normalized_precision"):
         assert scored[key] == pytest.approx(getattr(expected, key), abs=1e-9)
+
+
+def test_export_refuses_sre_which_has_no_run_from_the_gt_box(tmp_path, capsys):
+    dataset = make_dataset(tmp_path / "data", names=("alpha",))
+    assert evaluate(dataset, tmp_path / "out", "--protocol", "sre", "--export", "got10k") == 1
+    assert "use --protocol ope or tre" in capsys.readouterr().err

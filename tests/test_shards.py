@@ -50,10 +50,15 @@ def test_sharded_runs_into_one_out_merge_into_the_results_of_a_one_shot_run(tmp_
     assert merged == expected
 
 
-def test_a_shard_refuses_overwrite(tmp_path, capsys):
+def test_a_shard_refuses_overwrite_and_export_and_an_empty_shard_has_nothing_to_do(tmp_path, capsys):
     dataset = make_dataset(tmp_path / "data", names=("alpha",))
     assert evaluate(dataset, tmp_path / "out", "--shard", "0/2", "--overwrite") == 1
     assert "would delete the other shards' results" in capsys.readouterr().err
+    assert evaluate(dataset, tmp_path / "out", "--shard", "0/2", "--export", "got10k") == 1
+    assert "export in the merge" in capsys.readouterr().err
+    with pytest.warns(UserWarning, match="no sequence falls in this shard"):
+        assert evaluate(dataset, tmp_path / "out", "--shard", "1/2") == 0  # an array task with no work succeeds
+    assert not (tmp_path / "out" / "shards").exists()
 
 
 def test_simulate_shards_a_folder_of_videos(tmp_path, capsys):

@@ -132,6 +132,8 @@ def run(args: argparse.Namespace) -> int:
         on_resume=lambda count: print(f"resuming {args.out}: {count} result(s) of the interrupted run reused",
                                       file=sys.stderr),
     )
+    if shard is not None and not result.trackers and not result.failures:
+        return 0  # a shard with no sequence (more shards than sequences): said in a warning
     if result.trackers:
         if args.protocol == "tre":
             print(f"TRE, {protocol.segments} segments per sequence:")

@@ -419,6 +419,9 @@ def run_experiment(
     if shard is not None and overwrite:
         raise SiamEventError("--overwrite with --shard would delete the other shards' results; "
                              "clear --out once before starting the shards")
+    if export is not None and protocol.name == "sre":
+        raise SiamEventError("--export writes the runs from the GT init box, which SRE does not make; "
+                             "use --protocol ope or tre")
     if shard is not None and export is not None:
         raise SiamEventError("--export with --shard would export one shard's sequences; export in the merge "
                              "(the same command without --shard)")
@@ -447,7 +450,12 @@ def run_experiment(
                 if folder.is_dir():
                     remove_stale_temporaries(folder)
         else:
-            chosen = [s for s in chosen if s.name in set(shard.select([q.name for q in chosen]))]
+            mine = set(shard.select([seq.name for seq in chosen]))
+            if not mine:
+                warnings.warn(f"--shard {shard.index}/{shard.count}: no sequence falls in this shard (there are "
+                              f"{len(chosen)}); nothing to do", stacklevel=2)
+                return ExperimentResult(out_dir, {}, {}, skip_first, {}, protocol, first_row)
+            chosen = [seq for seq in chosen if seq.name in mine]
         return _run_locked(dataset_dir, tracker_names, out_dir, chosen, skipped, settings, resume, workers=workers,
                            streaming=streaming, tracker_options=tracker_options, first_row=first_row,
                            progress=progress, on_failure=on_failure, on_resume=on_resume, protocol=protocol,
