@@ -45,7 +45,7 @@ def test_the_same_boxes_give_got10ks_curves_to_1e_9(seed):
         boxes = pred.copy()
         boxes[0] = gt[0]
         success, precision = experiment._calc_curves(*experiment._calc_metrics(boxes, gt))
-        scored = sequence_curves(apply_first_row(pred, gt, "gt")[0], gt, skip_first=False)
+        scored = sequence_curves(apply_first_row(pred, gt, "gt"), gt, skip_first=False)
         np.testing.assert_allclose(scored.success, success, rtol=0, atol=1e-9)
         np.testing.assert_allclose(scored.precision, precision, rtol=0, atol=1e-9)
         # got10k's GOT-10k experiment leaves the first row out: ours by default

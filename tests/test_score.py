@@ -146,8 +146,12 @@ def test_score_reports_a_tracker_with_a_mismatched_file_and_scores_the_others(tm
     ("outside_trackers:Missing", "has no 'Missing'"),
     ("outside_trackers:NotATracker", "is not a Tracker"),
     ("plainly-unknown", "unknown tracker"),
+    ("broken_plugin:Tracker", "importing module 'broken_plugin' failed: RuntimeError: needs a licence key"),
 ])
-def test_an_outside_tracker_that_cannot_be_used_fails_in_one_line(tmp_path, capsys, spec, message):
+def test_an_outside_tracker_that_cannot_be_used_fails_in_one_line(tmp_path, capsys, monkeypatch, spec, message):
+    (tmp_path / "plugins").mkdir()
+    (tmp_path / "plugins" / "broken_plugin.py").write_text("raise RuntimeError('needs a licence key')\n")
+    monkeypatch.syspath_prepend(str(tmp_path / "plugins"))
     dataset = make_dataset(tmp_path / "data", names=("alpha",))
     assert evaluate(dataset, tmp_path / "out", trackers=spec) == 1
     err = capsys.readouterr().err

@@ -533,7 +533,7 @@ def score_outcomes(outcomes, tracker_names, chosen, out_dir: Path, *, first_row:
     sequence_compute: dict[tuple[str, str], list[float]] = {}  # updates and their seconds, over all runs
 
     def scored(boxes, gt):
-        pred, _ = apply_first_row(boxes, gt, first_row)
+        pred = apply_first_row(boxes, gt, first_row)
         return sequence_curves(pred, gt, skip_first=skip_first)
 
     for outcome in outcomes:
@@ -561,7 +561,7 @@ def score_outcomes(outcomes, tracker_names, chosen, out_dir: Path, *, first_row:
             entry.one_pass[outcome.sequence] = scored(outcome.boxes, gt)
         if len(runs) == len(runs_of[outcome.sequence]):
             entry.sequences[outcome.sequence] = pooled_curves(
-                [(apply_first_row(runs[run], gt[run.start_row:], first_row)[0], gt[run.start_row:])
+                [(apply_first_row(runs[run], gt[run.start_row:], first_row), gt[run.start_row:])
                  for run in runs_of[outcome.sequence]], skip_first=skip_first)
 
     def rate(count, seconds):

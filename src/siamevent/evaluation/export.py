@@ -57,7 +57,7 @@ def got10k_performance(results: dict[str, dict[str, tuple]], groundtruth: dict[s
         per_sequence, speeds = {}, []
         for name, (boxes, times) in sequences.items():
             gt = groundtruth[name]
-            pred, _ = apply_first_row(boxes, gt, "gt")
+            pred = apply_first_row(boxes, gt, "gt")
             curves = sequence_curves(pred, gt, skip_first=False)
             speeds.append(got10k_speed(times))
             per_sequence[name] = (curves, speeds[-1])

@@ -181,15 +181,15 @@ class Scores:
         return asdict(self)
 
 
-def apply_first_row(pred, gt, rule: str) -> tuple[np.ndarray, bool]:
-    """``pred`` as ``rule`` (:data:`FIRST_ROW_RULES`) scores it, and the ``skip_first`` to score it with."""
+def apply_first_row(pred, gt, rule: str) -> np.ndarray:
+    """``pred`` as ``rule`` (:data:`FIRST_ROW_RULES`) scores it; score it with ``skip_first=(rule == "skip")``."""
     if rule not in FIRST_ROW_RULES:
         raise SiamEventError(f"first-row rule {rule!r}: choose from {list(FIRST_ROW_RULES)}")
     pred, gt = _check_pair(pred, gt)
     if rule == "gt" and len(pred):
         pred = pred.copy()
         pred[0] = gt[0]
-    return pred, rule == "skip"
+    return pred
 
 
 def sequence_curves(pred, gt, *, skip_first: bool = True) -> Curves:

@@ -95,7 +95,7 @@ def _plugin_names() -> dict:
 
 def _known() -> str:
     plugins = sorted(set(_plugin_names()) - set(_BUILDERS))
-    return (f"choose from {list(TRACKER_NAMES) + plugins}, or name your own Tracker class as module:Class")
+    return f"choose from {list(TRACKER_NAMES) + plugins}, or name your own Tracker class as module:Class"
 
 
 def tracker_class(name: str) -> type[Tracker]:
@@ -110,6 +110,9 @@ def tracker_class(name: str) -> type[Tracker]:
     except ImportError as exc:
         raise SiamEventError(f"tracker {name!r}: cannot import module {module_name!r} ({exc}); install it or put "
                              "its folder on PYTHONPATH") from exc
+    except Exception as exc:  # noqa: BLE001 - the user's module failed while importing: say so in one line
+        raise SiamEventError(f"tracker {name!r}: importing module {module_name!r} failed: "
+                             f"{type(exc).__name__}: {exc}") from exc
     cls = getattr(module, class_name, None)
     if cls is None:
         raise SiamEventError(f"tracker {name!r}: module {module_name!r} has no {class_name!r}")
