@@ -8,6 +8,10 @@ Outputs under ``out_dir``::
     <tracker>/<sequence>_sre_<shift>.txt, _sre_<shift>_time.txt   SRE: the run from a perturbed init box
     streaming/<tracker>/<sequence>.txt   with ``streaming=True``: the boxes available at each GT time
     results.json, results.md, success_plot.png, precision_plot.png
+    shards/K-of-N/results.json, results.md   a ``shard``'s scores (its sequences only)
+    got10k/   with ``export="got10k"``: got10k's OTB layout (:mod:`siamevent.evaluation.export`)
+
+Boxes are written with 3 decimals and scored as read back from the files.
 
 Sequences run in parallel in worker processes (spawn context, one torch/OpenCV
 thread each, so two workers on two cores do not oversubscribe). A tracker that
@@ -26,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from siamevent.data.sequence import Dataset, Sequence, write_boxes
+from siamevent.data.sequence import Dataset, Sequence
 from siamevent.errors import SiamEventError
 from siamevent.evaluation.metrics import (
     FIRST_ROW_RULES,
