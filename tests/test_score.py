@@ -136,8 +136,13 @@ def test_score_reports_a_tracker_with_a_mismatched_file_and_scores_the_others(tm
     evaluated_report = json.loads((evaluated / "results.json").read_text())
     assert set(report["trackers"]) == {REPLAY} and "short" in report["failures"]
     assert report["trackers"][REPLAY]["overall"] == evaluated_report["trackers"][REPLAY]["overall"]
-    # a results.json that evaluate wrote is not score's to replace
+    # score writes into no result folder, nor over a results.json that evaluate wrote
     assert main(["score", "--results", str(evaluated), "--dataset", str(dataset), "--out", str(evaluated)]) == 1
+    assert "is the --results folder" in capsys.readouterr().err
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "elsewhere" / "results.json").write_bytes((evaluated / "results.json").read_bytes())
+    assert main(["score", "--results", str(evaluated), "--dataset", str(dataset),
+                 "--out", str(tmp_path / "elsewhere")]) == 1
     assert "did not write" in capsys.readouterr().err
 
 

@@ -50,10 +50,10 @@ def tracker_folders(results_dir: Path, names: list[str] | None, sequences: list[
     return found
 
 
-def _check_out_dir(out_dir: Path, folders: dict[str, Path]) -> None:
-    """Write into no tracker's folder, and replace only reports a score run wrote."""
-    if out_dir.resolve() in {folder.resolve() for folder in folders.values()}:
-        raise SiamEventError(f"--out {out_dir}: is a tracker's result folder; choose another --out")
+def _check_out_dir(out_dir: Path, results_dir: Path, folders: dict[str, Path]) -> None:
+    """Write into neither the results folder nor a tracker's, and replace only reports a score run wrote."""
+    if out_dir.resolve() in {results_dir.resolve(), *(folder.resolve() for folder in folders.values())}:
+        raise SiamEventError(f"--out {out_dir}: is the --results folder or a tracker's; choose another --out")
     report = out_dir / "results.json"
     if not report.is_file():
         return
@@ -88,7 +88,7 @@ def score_results(results_dir, dataset, out_dir, *, trackers: list[str] | None =
     folders = tracker_folders(results_dir, trackers, list(gt))
     check_output_folder(out_dir, "--out")
     with exclusive_lock(out_dir / LOCK_FILE, f"--out {out_dir}"):
-        _check_out_dir(out_dir, folders)
+        _check_out_dir(out_dir, results_dir, folders)
         outcomes, times = [], {}
         for tracker, folder in folders.items():
             for name, boxes_gt in gt.items():
