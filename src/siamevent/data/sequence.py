@@ -120,6 +120,38 @@ def write_timestamps_us(path: str | os.PathLike, timestamps) -> None:
     atomic_write_text(path, "".join(f"{int(t)}\n" for t in np.asarray(timestamps, dtype=np.int64)))
 
 
+def read_images(paths) -> Iterator[np.ndarray]:
+    """Yield each image of ``paths`` as BGR uint8 (OpenCV order), refusing one OpenCV cannot read."""
+    import cv2
+
+    for path in paths:
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise SequenceError(f"{path}: unreadable image")
+        yield image
+
+
+def init_box_of(groundtruth: np.ndarray, width: int, height: int, where) -> np.ndarray:
+    """The first GT row as the init box, refused (naming the GT file ``where``) when it is NaN,
+    has no area or misses the ``width`` x ``height`` sensor."""
+    from siamevent.geometry import misses_sensor
+
+    box = groundtruth[0]
+    if not np.all(np.isfinite(box)):
+        raise SequenceError(f"{where}: the first GT row (the init box) is NaN")
+    x, y, w, h = (float(v) for v in box)
+    if w <= 0 or h <= 0:
+        raise SequenceError(
+            f"{where}: the first GT row (the init box) needs a positive width and height, got w={w:g}, h={h:g}"
+        )
+    if misses_sensor(box, width, height):
+        raise SequenceError(
+            f"{where}: the first GT row (the init box) {x:g},{y:g},{w:g},{h:g} lies wholly outside the "
+            f"{width}x{height} sensor; x,y is the top-left corner, 0-based"
+        )
+    return box
+
+
 class Sequence:
     """A sequence directory, loaded lazily. Events are read on first use and cached."""
 
@@ -176,23 +208,7 @@ class Sequence:
 
     @property
     def init_box(self) -> np.ndarray:
-        from siamevent.geometry import misses_sensor
-
-        box = self.groundtruth[0]
-        if not np.all(np.isfinite(box)):
-            raise SequenceError(f"{self.path / GT_FILE}: the first GT row (the init box) is NaN")
-        x, y, w, h = (float(v) for v in box)
-        if w <= 0 or h <= 0:
-            raise SequenceError(
-                f"{self.path / GT_FILE}: the first GT row (the init box) needs a positive width and height, "
-                f"got w={w:g}, h={h:g}"
-            )
-        if misses_sensor(box, self.width, self.height):
-            raise SequenceError(
-                f"{self.path / GT_FILE}: the first GT row (the init box) {x:g},{y:g},{w:g},{h:g} lies wholly "
-                f"outside the {self.width}x{self.height} sensor; x,y is the top-left corner, 0-based"
-            )
-        return box
+        return init_box_of(self.groundtruth, self.width, self.height, self.path / GT_FILE)
 
     @property
     def events_path(self) -> Path:
@@ -236,13 +252,7 @@ class Sequence:
 
     def frame_images(self, kind: str = "frames") -> Iterator[np.ndarray]:
         """Yield BGR uint8 images (OpenCV order) aligned with GT rows."""
-        import cv2
-
-        for path in self.frame_paths(kind):
-            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            if image is None:
-                raise SequenceError(f"{path}: unreadable image")
-            yield image
+        return read_images(self.frame_paths(kind))
 
     @classmethod
     def create(
@@ -405,6 +415,17 @@ def read_split(dataset_dir: str | os.PathLike, split: str) -> list[str]:
 def is_sequence_dir(path: str | os.PathLike) -> bool:
     path = Path(path)
     return (path / GT_FILE).is_file() and (path / META_FILE).is_file()
+
+
+def is_project_dataset(path: str | os.PathLike) -> bool:
+    """True for a directory of siamevent sequence directories (one holds events.h5 or timestamps.txt
+    besides GT and meta.json); an OTB folder may have GT and meta.json, never those."""
+    path = Path(path)
+    if not path.is_dir():
+        return False
+    return any(child.is_dir() and is_sequence_dir(child)
+               and ((child / EVENTS_FILE).is_file() or (child / TIMESTAMPS_FILE).is_file())
+               for child in path.iterdir())
 
 
 class Dataset:
