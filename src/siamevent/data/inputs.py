@@ -107,8 +107,10 @@ class VideoInput:
             )
 
 
-def load_video_input(path: str | os.PathLike, fps: float | None = None) -> VideoInput:
-    """Recognise the layout at ``path`` and read its frame list, times and boxes."""
+def load_video_input(path: str | os.PathLike, fps: float | None = None, *, polygon_rule: str = "axis") -> VideoInput:
+    """Recognise the layout at ``path`` and read its frame list, times and boxes.
+
+    ``polygon_rule`` turns VOT polygons into boxes (:func:`polygons_to_boxes`)."""
     path = Path(path)
     if fps is not None and not (np.isfinite(fps) and fps > 0):
         raise SequenceError(f"fps must be a positive number, got {fps!r} (CLI: --fps)")
@@ -121,11 +123,11 @@ def load_video_input(path: str | os.PathLike, fps: float | None = None) -> Video
                 f"({', '.join(VIDEO_SUFFIXES)}) or a folder"
             )
         return _load_video_file(path, fps)
-    return _load_folder(path, fps)
+    return _load_folder(path, fps, polygon_rule)
 
 
 # ----------------------------------------------------------------- folders
-def _load_folder(folder: Path, fps_argument: float | None) -> VideoInput:
+def _load_folder(folder: Path, fps_argument: float | None, polygon_rule: str = "axis") -> VideoInput:
     if (folder / "events.h5").is_file():
         raise SequenceError(
             f"{folder}: already a simulated sequence directory (it holds events.h5); "
@@ -157,7 +159,7 @@ def _load_folder(folder: Path, fps_argument: float | None) -> VideoInput:
 
     boxes = None
     if gt_path is not None:
-        boxes = _read_gt(gt_path, kind)
+        boxes = _read_gt(gt_path, kind, polygon_rule)
         if len(boxes) != len(frame_paths):
             raise SequenceError(
                 f"{gt_path}: {len(boxes)} GT rows but {len(frame_paths)} frames in "
@@ -172,7 +174,8 @@ def _load_folder(folder: Path, fps_argument: float | None) -> VideoInput:
         "fps": fps,
         "fps_source": fps_source,
         "gt_file": gt_path.name if gt_path else None,
-        "gt_conversion": _GT_CONVERSION[kind],
+        "gt_conversion": _GT_CONVERSION[kind] if polygon_rule == "axis" or kind != "vot"
+        else "1-based; polygon -> got10k's area-preserving box; 0-based (x-1, y-1)",
     }
     if meta:
         source["input_meta"] = meta
@@ -201,7 +204,8 @@ def _natural_key(path: Path):
     return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", path.name)]
 
 
-def _list_images(folder: Path) -> list[Path]:
+def list_images(folder: Path) -> list[Path]:
+    """The images of ``folder``, sorted by name with numbers compared as numbers."""
     return sorted(
         (p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES),
         key=_natural_key,
@@ -209,12 +213,12 @@ def _list_images(folder: Path) -> list[Path]:
 
 
 def _find_frames(folder: Path) -> list[Path]:
-    images = _list_images(folder)
+    images = list_images(folder)
     if images:
         return images
     for name in IMAGE_SUBDIRS:
         if (folder / name).is_dir():
-            images = _list_images(folder / name)
+            images = list_images(folder / name)
             if images:
                 return images
     raise SequenceError(
@@ -358,7 +362,46 @@ def _fps_from_timestamps(timestamps_us: np.ndarray) -> float:
     return float(1e6 / np.median(np.diff(timestamps_us)))
 
 
-def _read_gt(path: Path, kind: str) -> np.ndarray:
+#: how a VOT polygon ``x1,y1,...,x4,y4`` becomes an ``x,y,w,h`` box (:func:`polygons_to_boxes`)
+POLYGON_RULES = ("axis", "area")
+
+
+def check_polygon_rule(rule: str) -> None:
+    if rule not in POLYGON_RULES:
+        raise SequenceError(f"polygon rule {rule!r}: choose one of {', '.join(POLYGON_RULES)} (CLI: --polygon-rule)")
+
+
+def polygons_to_boxes(polygons, rule: str = "axis") -> np.ndarray:
+    """``(N, 8)`` polygons ``x1,y1,...,x4,y4`` -> ``(N, 4)`` boxes ``x,y,w,h`` in the same pixel frame.
+
+    * ``"axis"``: the axis-aligned bounding box of the four corners (``min x, min y, max x - min x,
+      max y - min y``); siamevent's rule, the default.
+    * ``"area"``: got10k's (``got10k.datasets.VOT._corner2rect``, as pysot's VOT loader): a box
+      centred on the corners' mean whose area is the polygon's (``|p1 - p2| * |p2 - p3|``), with
+      the bounding box's aspect ratio, then 1 px added to w and h as got10k does.
+
+    NaN rows (target out of view) stay NaN.
+    """
+    check_polygon_rule(rule)
+    corners = np.asarray(polygons, dtype=np.float64).reshape(-1, 8)
+    xs, ys = corners[:, 0::2], corners[:, 1::2]
+    x1, x2, y1, y2 = xs.min(axis=1), xs.max(axis=1), ys.min(axis=1), ys.max(axis=1)
+    if rule == "axis":
+        return np.stack([x1, y1, x2 - x1, y2 - y1], axis=1)
+    polygon_area = (np.linalg.norm(corners[:, 0:2] - corners[:, 2:4], axis=1)
+                    * np.linalg.norm(corners[:, 2:4] - corners[:, 4:6], axis=1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.sqrt(polygon_area / ((x2 - x1) * (y2 - y1)))
+    w, h = scale * (x2 - x1) + 1.0, scale * (y2 - y1) + 1.0
+    cx, cy = xs.mean(axis=1), ys.mean(axis=1)
+    return np.stack([cx - w / 2.0, cy - h / 2.0, w, h], axis=1)
+
+
+def read_gt_file(path: Path, *, allow_polygon: bool, polygon_rule: str = "axis", one_based: bool = True) -> np.ndarray:
+    """Boxes of a GT text file (comma, tab, space or ``;`` separated; 4 values a row, or 8 for a
+    polygon where ``allow_polygon``), NaN rows kept; 1 is subtracted from x and y where ``one_based``."""
+    check_polygon_rule(polygon_rule)
+    path = Path(path)
     rows = []
     for lineno, line in enumerate(path.read_text().splitlines(), 1):
         line = line.strip()
@@ -371,18 +414,22 @@ def _read_gt(path: Path, kind: str) -> np.ndarray:
             raise SequenceError(f"{path}:{lineno}: non-numeric box value in {quote(line)}") from exc
         if len(values) == 4:
             box = values
-        elif len(values) == 8 and kind == "vot":
-            xs, ys = values[0::2], values[1::2]
-            box = np.array([xs.min(), ys.min(), xs.max() - xs.min(), ys.max() - ys.min()])
+        elif len(values) == 8 and allow_polygon:
+            box = polygons_to_boxes(values, polygon_rule)[0]
         else:
-            expected = "4 values x,y,w,h or 8 polygon values" if kind == "vot" else "4 values x,y,w,h"
+            expected = "4 values x,y,w,h or 8 polygon values" if allow_polygon else "4 values x,y,w,h"
             raise SequenceError(f"{path}:{lineno}: expected {expected}, got {len(values)}")
         rows.append(box)
     if not rows:
         raise SequenceError(f"{path}: no boxes in file")
     boxes = np.stack(rows)
-    boxes[:, :2] -= 1.0  # 1-based (MATLAB) -> 0-based; NaN rows stay NaN
+    if one_based:
+        boxes[:, :2] -= 1.0  # 1-based (MATLAB) -> 0-based; NaN rows stay NaN
     return boxes
+
+
+def _read_gt(path: Path, kind: str, polygon_rule: str = "axis") -> np.ndarray:
+    return read_gt_file(path, allow_polygon=kind == "vot", polygon_rule=polygon_rule)
 
 
 # ----------------------------------------------------------------- video files

@@ -120,6 +120,27 @@ def write_timestamps_us(path: str | os.PathLike, timestamps) -> None:
     atomic_write_text(path, "".join(f"{int(t)}\n" for t in np.asarray(timestamps, dtype=np.int64)))
 
 
+def init_box_of(groundtruth: np.ndarray, width: int, height: int, where) -> np.ndarray:
+    """The first GT row as the init box, refused (naming the GT file ``where``) when it is NaN,
+    has no area or misses the ``width`` x ``height`` sensor."""
+    from siamevent.geometry import misses_sensor
+
+    box = groundtruth[0]
+    if not np.all(np.isfinite(box)):
+        raise SequenceError(f"{where}: the first GT row (the init box) is NaN")
+    x, y, w, h = (float(v) for v in box)
+    if w <= 0 or h <= 0:
+        raise SequenceError(
+            f"{where}: the first GT row (the init box) needs a positive width and height, got w={w:g}, h={h:g}"
+        )
+    if misses_sensor(box, width, height):
+        raise SequenceError(
+            f"{where}: the first GT row (the init box) {x:g},{y:g},{w:g},{h:g} lies wholly outside the "
+            f"{width}x{height} sensor; x,y is the top-left corner, 0-based"
+        )
+    return box
+
+
 class Sequence:
     """A sequence directory, loaded lazily. Events are read on first use and cached."""
 
@@ -176,23 +197,7 @@ class Sequence:
 
     @property
     def init_box(self) -> np.ndarray:
-        from siamevent.geometry import misses_sensor
-
-        box = self.groundtruth[0]
-        if not np.all(np.isfinite(box)):
-            raise SequenceError(f"{self.path / GT_FILE}: the first GT row (the init box) is NaN")
-        x, y, w, h = (float(v) for v in box)
-        if w <= 0 or h <= 0:
-            raise SequenceError(
-                f"{self.path / GT_FILE}: the first GT row (the init box) needs a positive width and height, "
-                f"got w={w:g}, h={h:g}"
-            )
-        if misses_sensor(box, self.width, self.height):
-            raise SequenceError(
-                f"{self.path / GT_FILE}: the first GT row (the init box) {x:g},{y:g},{w:g},{h:g} lies wholly "
-                f"outside the {self.width}x{self.height} sensor; x,y is the top-left corner, 0-based"
-            )
-        return box
+        return init_box_of(self.groundtruth, self.width, self.height, self.path / GT_FILE)
 
     @property
     def events_path(self) -> Path:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from siamevent.data.inputs import IMAGE_SUBDIRS, OTB_GT_FILE, VIDEO_SUFFIXES, VOT_GT_FILE, _list_images
+from siamevent.data.inputs import IMAGE_SUBDIRS, OTB_GT_FILE, VIDEO_SUFFIXES, VOT_GT_FILE, list_images
 from siamevent.data.sequence import (
     EVENTS_FILE,
     SPLITS_FILE,
@@ -39,9 +39,9 @@ def is_video_collection(path: str | os.PathLike) -> bool:
     path = Path(path)
     if not path.is_dir() or (path / OTB_GT_FILE).is_file() or (path / VOT_GT_FILE).is_file():
         return False
-    if (path / EVENTS_FILE).is_file() or _list_images(path):
+    if (path / EVENTS_FILE).is_file() or list_images(path):
         return False
-    if any((path / sub).is_dir() and _list_images(path / sub) for sub in IMAGE_SUBDIRS):
+    if any((path / sub).is_dir() and list_images(path / sub) for sub in IMAGE_SUBDIRS):
         return False
     return bool(video_entries(path))
 

@@ -148,17 +148,18 @@ class ChunkedEventSource(_EventSource):
     length_known = False
 
     def __init__(self, path, *, chunk_size: int = STREAM_CHUNK_EVENTS, width=None, height=None,
-                 history_us: int = 0, **read_kw):
+                 history_us: int = 0, start_us: int | None = None, **read_kw):
         from siamevent.events.io import iter_event_chunks
 
         self.path = Path(os.fspath(path))
         #: how long before the start of the latest request events are kept (a tracker's search reach)
         self.history_us = int(history_us)
         self._open = lambda: iter_event_chunks(self.path, chunk_size, width=width, height=height, **read_kw)
-        self._chunks = self._open()
+        self._chunks = self._open() if start_us is None else _events_from(self._open(), int(start_us))
         self._buffer = np.zeros(0, EVENT_DTYPE)
         self._offset = 0  # global index of self._buffer[0]
-        self._dropped_t: int | None = None  # time of the last event forgotten
+        #: time of the last event forgotten; with ``start_us``, the file's earlier events are never kept
+        self._dropped_t: int | None = None if start_us is None else int(start_us) - 1
         self._exhausted = False
         self._summary = None
         first = self._next_chunk()
@@ -253,11 +254,23 @@ class ChunkedEventSource(_EventSource):
         self._buffer = np.zeros(0, EVENT_DTYPE)
 
 
-def open_event_source(path, *, history_us: int = 0, **read_kw) -> HDF5EventSource | ChunkedEventSource:
+def _events_from(chunks, start_us: int):
+    """The chunks' events from ``start_us`` on: a recording whose first window lies minutes into
+    the file is read past, not buffered, up to there."""
+    for chunk in chunks:
+        if len(chunk) and chunk.t_last >= start_us:
+            yield chunk if chunk.t_first >= start_us else EventStream(
+                chunk.events[np.searchsorted(chunk.t, start_us, "left"):], chunk.width, chunk.height)
+
+
+def open_event_source(path, *, history_us: int = 0, start_us: int | None = None,
+                      **read_kw) -> HDF5EventSource | ChunkedEventSource:
     """The windowed reader for an event file or a sequence directory (see the module docstring).
 
     ``history_us``: a forward-only reader keeps the events of that long before each request's
     start, for a tracker whose windows reach back (``TrackerConfig.search_reach_us``).
+    ``start_us``: a forward-only reader skips the file's events before that time (no request
+    may reach before it).
     """
     from siamevent.events.io import _prepare, resolve_event_file
 
@@ -266,4 +279,4 @@ def open_event_source(path, *, history_us: int = 0, **read_kw) -> HDF5EventSourc
     if resolved.suffix.lower() in (".h5", ".hdf5") and not read_kw.get("sort"):
         return HDF5EventSource(resolved, width=read_kw.get("width"), height=read_kw.get("height"))
     read_kw = {k: v for k, v in read_kw.items() if v is not None and k != "sort"}
-    return ChunkedEventSource(resolved, history_us=history_us, **read_kw)
+    return ChunkedEventSource(resolved, history_us=history_us, start_us=start_us, **read_kw)

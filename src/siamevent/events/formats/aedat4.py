@@ -1,6 +1,8 @@
 """AEDAT 4 (iniVation DV) through the ``aedat`` package's ``Decoder``.
 
 The first event stream in the file is read; IMU, trigger and frame packets are skipped.
+:func:`read_aedat4_frame_times` reads the times of the APS frames instead (benchmark GT rows
+are aligned with them).
 A file cut off mid-packet yields the events of its complete packets, with a warning.
 """
 
@@ -43,7 +45,7 @@ def _open(path):
     return decoder, stream_id, streams[stream_id].get("width"), streams[stream_id].get("height")
 
 
-def _event_packets(path, decoder, stream_id) -> Iterator:
+def _packets(path, decoder) -> Iterator[dict]:
     packets = iter(decoder)
     while True:
         try:
@@ -59,8 +61,25 @@ def _event_packets(path, decoder, stream_id) -> Iterator:
             return
         if printed.one_line:
             warnings.warn(f"{path}: aedat printed: {printed.one_line}", LibraryMessageWarning, stacklevel=2)
+        yield packet
+
+
+def _event_packets(path, decoder, stream_id) -> Iterator[np.ndarray]:
+    for packet in _packets(path, decoder):
         if packet.get("stream_id") == stream_id and "events" in packet:
             yield packet["events"]
+
+
+def read_aedat4_frame_times(path) -> np.ndarray:
+    """The time ``t`` (µs; DV's frame timestamp, the start of exposure) of every APS frame of the
+    file's first frame stream, in file order. One pass over the file; events are not kept."""
+    decoder, _, _, _ = _open(path)
+    frame_ids = sorted(sid for sid, info in decoder.id_to_stream().items() if info.get("type") == "frame")
+    if not frame_ids:
+        raise EventFormatError(path, "AEDAT 4 file holds no frame stream (no APS frames to align GT rows with)")
+    times = [int(packet["frame"]["t"]) for packet in _packets(path, decoder)
+             if packet.get("stream_id") == frame_ids[0] and "frame" in packet]
+    return np.array(times, dtype=np.int64)
 
 
 def iter_aedat4_chunks(path, chunk_size: int, *, width=None, height=None) -> Iterator[EventStream]:
