@@ -6,6 +6,10 @@ import argparse
 
 from siamevent.cli import add_weights_option, chosen_weights
 
+#: kept literal so `siamevent --help` does not import the readers
+BENCHMARK_FORMATS = ("fe108", "visevent", "coesot", "fe240hz", "eventvot", "otb", "vot", "got10k")
+POLYGON_RULES = ("axis", "area")
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -17,7 +21,18 @@ def register(subparsers) -> None:
             "and the success / precision plots."
         ),
     )
-    parser.add_argument("--dataset", required=True, metavar="DIR", help="directory of sequence directories")
+    parser.add_argument("--dataset", required=True, metavar="DIR",
+                        help="directory of sequence directories, or a benchmark in its own layout (--format)")
+    parser.add_argument("--format", default=None, choices=BENCHMARK_FORMATS, metavar="FORMAT",
+                        help="read DIR as this benchmark's own layout: " + ", ".join(BENCHMARK_FORMATS)
+                        + " (default: a directory of sequence directories, else the benchmark layout DIR has; "
+                        "docs/datasets.md)")
+    parser.add_argument("--split", default=None, metavar="NAME",
+                        help="only this split: a benchmark's official one (train, test, ...), or one named in "
+                             "DIR/splits.json")
+    parser.add_argument("--polygon-rule", choices=POLYGON_RULES, default="axis",
+                        help="how VOT polygon GT becomes a box: its axis-aligned bounding box (default) or "
+                             "got10k's area-preserving box (area)")
     parser.add_argument("--trackers", required=True, metavar="NAMES",
                         help="comma-separated tracker names (siamevent, siamfc, siamfc-blur8, siamfc-blur16, "
                         "mitrokhin, csrt, kcf, csrt-frames, kcf-frames)")
@@ -82,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
         streaming=StreamingOptions(speed_factor=args.speed_factor) if args.streaming else None,
         tracker_options=options, skip_first=not args.include_first, protocol=protocol,
         progress=sys.stderr.isatty(), on_failure=report_failure, overwrite=args.overwrite,
+        format=args.format, split=args.split, polygon_rule=args.polygon_rule,
         on_resume=lambda count: print(f"resuming {args.out}: {count} result(s) of the interrupted run reused",
                                       file=sys.stderr),
     )

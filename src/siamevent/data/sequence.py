@@ -120,6 +120,17 @@ def write_timestamps_us(path: str | os.PathLike, timestamps) -> None:
     atomic_write_text(path, "".join(f"{int(t)}\n" for t in np.asarray(timestamps, dtype=np.int64)))
 
 
+def read_images(paths) -> Iterator[np.ndarray]:
+    """Yield each image of ``paths`` as BGR uint8 (OpenCV order), refusing one OpenCV cannot read."""
+    import cv2
+
+    for path in paths:
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise SequenceError(f"{path}: unreadable image")
+        yield image
+
+
 def init_box_of(groundtruth: np.ndarray, width: int, height: int, where) -> np.ndarray:
     """The first GT row as the init box, refused (naming the GT file ``where``) when it is NaN,
     has no area or misses the ``width`` x ``height`` sensor."""
@@ -241,13 +252,7 @@ class Sequence:
 
     def frame_images(self, kind: str = "frames") -> Iterator[np.ndarray]:
         """Yield BGR uint8 images (OpenCV order) aligned with GT rows."""
-        import cv2
-
-        for path in self.frame_paths(kind):
-            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            if image is None:
-                raise SequenceError(f"{path}: unreadable image")
-            yield image
+        return read_images(self.frame_paths(kind))
 
     @classmethod
     def create(
@@ -410,6 +415,17 @@ def read_split(dataset_dir: str | os.PathLike, split: str) -> list[str]:
 def is_sequence_dir(path: str | os.PathLike) -> bool:
     path = Path(path)
     return (path / GT_FILE).is_file() and (path / META_FILE).is_file()
+
+
+def is_project_dataset(path: str | os.PathLike) -> bool:
+    """True for a directory of siamevent sequence directories (one holds events.h5 or timestamps.txt
+    besides GT and meta.json); an OTB folder may have GT and meta.json, never those."""
+    path = Path(path)
+    if not path.is_dir():
+        return False
+    return any(child.is_dir() and is_sequence_dir(child)
+               and ((child / EVENTS_FILE).is_file() or (child / TIMESTAMPS_FILE).is_file())
+               for child in path.iterdir())
 
 
 class Dataset:

@@ -44,6 +44,8 @@ class Task:
     streaming: StreamingOptions | None
     #: where the run starts (TRE's segments, SRE's init boxes; OPE's by default)
     run: Run = Run()
+    #: a benchmark's sequence read in place (siamevent.data.benchmarks); None for a sequence directory
+    benchmark_sequence: object | None = None
 
 
 @dataclass
@@ -119,8 +121,9 @@ def run_task(task: Task) -> TaskOutcome:
     sequence_name = Path(task.sequence_dir).name
     outcome = TaskOutcome(task.tracker, sequence_name, task.run)
     try:
-        # Trackers read their windows from events.h5 (bounded memory on any sequence length).
-        sequence = Sequence(task.sequence_dir, stream_events=True)
+        # Trackers read their windows from events.h5 or the benchmark's raw file (bounded memory).
+        sequence = (task.benchmark_sequence if task.benchmark_sequence is not None
+                    else Sequence(task.sequence_dir, stream_events=True))
         tracker = make_tracker(task.tracker, **task.options)
         import sys
 
@@ -159,7 +162,18 @@ def _run_all(tasks: list[Task], workers: int, progress: bool):
     bar.close()
 
 
-def select_sequences(dataset: Dataset, names: list[str] | None) -> tuple[list[Sequence], list[str]]:
+def open_dataset(dataset_dir, format: str | None = None, split: str | None = None, polygon_rule: str = "axis"):
+    """A directory of sequence directories (:class:`Dataset`), or a benchmark read in place in its
+    own layout (``format``, detected when None and ``dataset_dir`` is not one of ours)."""
+    from siamevent.data.benchmarks import open_benchmark
+    from siamevent.data.sequence import is_project_dataset
+
+    if format is None and is_project_dataset(dataset_dir):
+        return Dataset(dataset_dir, split=split)
+    return open_benchmark(dataset_dir, format, split=split, polygon_rule=polygon_rule)
+
+
+def select_sequences(dataset, names: list[str] | None) -> tuple[list[Sequence], list[str]]:
     """The sequences to run, and the names of those skipped because their first GT row is NaN.
 
     A sequence without an init box (e.g. a video simulated without ground truth,
@@ -313,8 +327,14 @@ def run_experiment(
     overwrite: bool = False,
     on_resume=None,
     protocol: Protocol = Protocol(),
+    format: str | None = None,
+    split: str | None = None,
+    polygon_rule: str = "axis",
 ) -> ExperimentResult:
     """Track, write result files, score, and write ``results.json`` / ``results.md`` / plots.
+
+    ``dataset_dir`` is a directory of sequence directories, or a benchmark in its own layout
+    (``format``, ``split``, ``polygon_rule``: :func:`open_dataset`).
 
     ``on_failure(tracker, message)`` is called once per failing tracker (first failure).
 
@@ -333,13 +353,19 @@ def run_experiment(
     if protocol.name != "ope" and streaming is not None:
         raise SiamEventError("the streaming evaluation runs once per sequence (OPE); drop --streaming "
                              "or use --protocol ope")
-    dataset = Dataset(dataset_dir)
+    dataset = open_dataset(dataset_dir, format, split, polygon_rule)
     chosen, skipped = select_sequences(dataset, sequences)
+    benchmark = getattr(dataset, "format", None)
+    for seq in chosen if benchmark else ():
+        seq.timestamps_us  # read once here (a pass over the events file), not in every task
     tracker_options = tracker_options or {}
     check_output_folder(out_dir, "--out")
     with exclusive_lock(out_dir / LOCK_FILE, f"--out {out_dir}"):
         settings = experiment_settings(dataset_dir, tracker_names, [s.name for s in chosen], tracker_options,
                                        skip_first, streaming, protocol)
+        if benchmark or split:
+            settings["dataset_layout"] = {"format": benchmark or "sequences", "split": split,
+                                          **({"polygon_rule": polygon_rule} if benchmark else {})}
         resume = prepare_out_dir(out_dir, settings, tracker_names, overwrite)
         # a killed run's half-written files (the lock says no writer is alive)
         for folder in [out_dir, *(out_dir / name for name in tracker_names)]:
@@ -357,7 +383,8 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
     from siamevent.evaluation.report import write_markdown_report
 
     runs_of = {seq.name: protocol.runs(seq.groundtruth) for seq in chosen}
-    tasks = [Task(name, dict(tracker_options.get(name, {})), str(seq.path), streaming, run)
+    tasks = [Task(name, dict(tracker_options.get(name, {})), str(seq.path), streaming, run,
+                  None if isinstance(seq, Sequence) else seq)
              for name in tracker_names for seq in chosen for run in runs_of[seq.name]]
     by_name = {seq.name: seq for seq in chosen}
     resumed = []

@@ -156,13 +156,9 @@ class BenchmarkSequence:
 
     def frame_images(self, kind: str = "frames") -> Iterator[np.ndarray]:
         """BGR uint8 images (OpenCV order), one per GT row."""
-        import cv2
+        from siamevent.data.sequence import read_images
 
-        for path in self.frame_paths(kind):
-            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            if image is None:
-                raise BenchmarkError(f"{path}: unreadable image")
-            yield image
+        return read_images(self.frame_paths(kind))
 
 
 class ShiftedEventSource:
