@@ -37,15 +37,18 @@ def square_image(k: int, size=DAVIS) -> np.ndarray:
 
 
 def square_events(num_frames: int, first_us: int) -> list[tuple[int, int, int, bool]]:
-    """(t, x, y, on) events of the square's leading (on) and trailing (off) edges, a few hundred in all."""
+    """(t, x, y, on) events of the bands the square's leading (on) and trailing (off) edges sweep
+    each frame interval, each pixel once: what a DAVIS sees of it, about 1,500 events in all."""
     events = []
+    step = int(square_box(1)[0] - square_box(0)[0])
     for k in range(1, num_frames):
         x, y, _, _ = square_box(k)
         t_start = first_us + (k - 1) * FRAME_US
         for i in range(SIDE):
-            t = t_start + 1 + (i * FRAME_US) // SIDE
-            events.append((t, int(x + SIDE - 1), int(y + i), True))
-            events.append((t, int(x), int(y + i), False))
+            for j in range(step):
+                t = t_start + 1 + ((i * step + j) * FRAME_US) // (SIDE * step)
+                events.append((t, int(x + SIDE - step + j), int(y + i), True))
+                events.append((t, int(x - step + j), int(y + i), False))
     return events
 
 
@@ -210,8 +213,10 @@ def test_evaluate_reads_each_benchmark_layout_and_scores_it(format, tmp_path, ca
     (name,) = results["sequences"]
     for tracker in trackers:
         overall = results["trackers"][tracker]["overall"]
-        # a bright square on black, read from the benchmark's own events or frames: easy to follow
-        assert overall["success_score"] > 0.5, (tracker, overall)
+        # a bright square on black, read from the benchmark's own frames: easy to follow; CSRT on
+        # event frames is rougher (0.39 on FE240hz's rows between frames; 0.21 with the events left on
+        # the file's clock); the row times themselves are checked exactly below
+        assert overall["success_score"] > (0.8 if tracker.endswith("-frames") else 0.35), (tracker, overall)
         rows = (out / tracker / f"{name}.txt").read_text().splitlines()
         assert len(rows) == len(results_gt(root, format, split))
     assert results["settings"]["dataset_layout"]["format"] == format
@@ -242,7 +247,7 @@ def test_fe108_rows_are_the_aps_frames_from_the_start_frame_on(tmp_path):
     np.testing.assert_array_equal(seq.groundtruth, gt_rows(3))
     # events come on the sequence's clock, from the file read in windows
     window = seq.events().slice_time_right_closed(0, FRAME_US)
-    assert len(window) == 2 * SIDE and window.t.min() > 0 and window.t.max() <= FRAME_US
+    assert len(window) == 2 * 3 * SIDE and window.t.min() > 0 and window.t.max() <= FRAME_US
 
 
 def test_fe240hz_rows_are_spaced_evenly_between_aps_frames(tmp_path):
@@ -382,9 +387,8 @@ def test_cli_format_names_match_the_library():
 
 
 def test_events_before_the_first_row_are_skipped_not_buffered(tmp_path):
-    """A window minutes into a recording: the events before ``start_us`` are read past, and a
-    request before it is refused rather than answered with nothing."""
-    from siamevent.errors import TrackingError
+    """A window minutes into a recording: the events before ``start_us`` are read past, not kept,
+    and a window reaching earlier holds the events from ``start_us`` on."""
     from siamevent.events.streamed import open_event_source
 
     path = tmp_path / "long.aedat4"
@@ -393,9 +397,23 @@ def test_events_before_the_first_row_are_skipped_not_buffered(tmp_path):
     source = open_event_source(path, start_us=start)
     assert source._buffer["t"].min() >= start  # nothing earlier was kept
     window = source.slice_time_right_closed(start + FRAME_US, start + 2 * FRAME_US)
-    assert len(window) == 2 * SIDE
-    with pytest.raises(TrackingError, match="only goes forward"):
-        open_event_source(path, start_us=start).slice_time_right_closed(T0, T0 + FRAME_US)
+    assert len(window) == 2 * 3 * SIDE
+    everything_before = open_event_source(path, start_us=start).slice_time_right_closed(-(2**62), start + FRAME_US)
+    assert len(everything_before) == 2 * 3 * SIDE and everything_before.t.min() >= start
+
+
+def test_a_run_from_a_late_row_reads_events_from_just_before_it(tmp_path, monkeypatch):
+    """TRE starts runs at later GT rows: the reader opens 2 s before the first window's end,
+    so a run an hour into a file does not buffer the hour before it."""
+    from siamevent.data.benchmarks import base, open_benchmark
+
+    (seq,) = open_benchmark(make_fe108(tmp_path / "fe108", first_frame=3), split="test")
+    monkeypatch.setattr(base, "PREROLL_US", FRAME_US)  # the fixture is shorter than 2 s
+    events = seq.events()
+    t_row8 = int(seq.timestamps_us[8])
+    window = events.slice_time_right_closed(t_row8 - FRAME_US, t_row8)
+    assert len(window) == 2 * 3 * SIDE
+    assert events._source._buffer["t"].min() >= seq.time_origin_us + t_row8 - FRAME_US
 
 
 def test_an_aedat4_file_without_aps_frames_is_named(tmp_path):
@@ -410,3 +428,32 @@ def test_an_aedat4_file_without_aps_frames_is_named(tmp_path):
     del writer
     with pytest.raises(EventFormatError, match="no frame stream"):
         read_aedat4_frame_times(path)
+
+
+@pytest.mark.parametrize("format", ["fe108", "eventvot"])
+def test_read_in_place_gives_the_boxes_of_the_same_data_as_a_sequence_directory(format, tmp_path):
+    """The benchmark read in place and the same events, GT and frames written as a sequence
+    directory give every tracker the same boxes: no event is lost, moved or shifted in time."""
+    from siamevent.data.benchmarks import open_benchmark
+    from siamevent.data.sequence import Sequence
+    from siamevent.evaluation.registry import make_tracker
+    from siamevent.events.container import EventStream
+    from siamevent.events.io import read_events
+
+    make, split, _ = LAYOUTS[format]
+    (seq,) = open_benchmark(make(tmp_path / format), split=split)
+    events = read_events(seq.events_file, width=seq.width, height=seq.height, **seq.events_read).events.copy()
+    events["t"] -= seq.time_origin_us
+
+    def copy_frames(folder):
+        (folder / "frames").mkdir()
+        for k, path in enumerate(seq.frame_paths() if seq.has_frames else []):
+            cv2.imwrite(str(folder / "frames" / f"{k:06d}.png"), cv2.imread(str(path)))
+
+    Sequence.create(tmp_path / "as_sequence", EventStream(events, seq.width, seq.height), seq.groundtruth,
+                    seq.timestamps_us, {"source": "test"}, extra_writer=copy_frames if seq.has_frames else None)
+    converted = Sequence(tmp_path / "as_sequence", stream_events=True)
+    trackers = ["siamevent", "csrt"] + (["csrt-frames"] if seq.has_frames else [])
+    for name in trackers:
+        in_place = make_tracker(name).track_sequence(seq).boxes
+        np.testing.assert_array_equal(in_place, make_tracker(name).track_sequence(converted).boxes, err_msg=name)

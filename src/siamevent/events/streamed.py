@@ -158,8 +158,7 @@ class ChunkedEventSource(_EventSource):
         self._chunks = self._open() if start_us is None else _events_from(self._open(), int(start_us))
         self._buffer = np.zeros(0, EVENT_DTYPE)
         self._offset = 0  # global index of self._buffer[0]
-        #: time of the last event forgotten; with ``start_us``, the file's earlier events are never kept
-        self._dropped_t: int | None = None if start_us is None else int(start_us) - 1
+        self._dropped_t: int | None = None  # time of the last event forgotten
         self._exhausted = False
         self._summary = None
         first = self._next_chunk()
@@ -256,7 +255,7 @@ class ChunkedEventSource(_EventSource):
 
 def _events_from(chunks, start_us: int):
     """The chunks' events from ``start_us`` on: a recording whose first window lies minutes into
-    the file is read past, not buffered, up to there."""
+    the file is read past, not buffered, up to there; the stream then starts at ``start_us``."""
     for chunk in chunks:
         if len(chunk) and chunk.t_last >= start_us:
             yield chunk if chunk.t_first >= start_us else EventStream(
@@ -269,8 +268,9 @@ def open_event_source(path, *, history_us: int = 0, start_us: int | None = None,
 
     ``history_us``: a forward-only reader keeps the events of that long before each request's
     start, for a tracker whose windows reach back (``TrackerConfig.search_reach_us``).
-    ``start_us``: a forward-only reader skips the file's events before that time (no request
-    may reach before it).
+    ``start_us``: a forward-only reader leaves out the file's events before that time, reading
+    past them without keeping them: the stream starts there (windows reaching earlier hold only
+    the events from ``start_us`` on).
     """
     from siamevent.events.io import _prepare, resolve_event_file
 

@@ -10,7 +10,7 @@ A :class:`BenchmarkSequence` answers what the evaluation asks of a
 * times are int64 µs with 0 at the first GT row (the recording's own clock shifted), so
   events, GT times and frames share one clock;
 * events are read window by window from the raw file (:mod:`siamevent.events.streamed`),
-  from a little before the first GT row on, never the whole file.
+  from a little before the run's first window on, never the whole file.
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ from siamevent.errors import SequenceError, quote
 #: events a forward-only reader keeps before each window: covers the trackers' reach back
 #: (siamevent's ``search_reach_us`` 300 ms, edge init, 20-30 ms template windows)
 HISTORY_US = 1_000_000
-#: events before the first GT row that are read at all (the template's and edge init's windows)
+#: how long before the end of a run's first window the events start (the template's and edge
+#: init's windows, a tracker reading all events before its start)
 PREROLL_US = 2_000_000
 _INT64 = np.iinfo(np.int64)
 
@@ -124,7 +125,11 @@ class BenchmarkSequence:
 
     # ------------------------------------------------------------------ events
     def events(self):
-        """A new forward-only windowed reader of the raw events on the sequence's clock."""
+        """A new forward-only windowed reader of the raw events on the sequence's clock.
+
+        The file is read from :data:`PREROLL_US` before the end of the first window asked for
+        (a run may start at any GT row): the events before are read past, never kept.
+        """
         if self.events_file is None:
             raise BenchmarkError(
                 f"{self.path}: no events ({self.format} holds frames and GT only); simulate first with "
@@ -132,10 +137,14 @@ class BenchmarkSequence:
             )
         from siamevent.events.streamed import open_event_source
 
-        origin = self.time_origin_us
-        source = open_event_source(self.events_file, history_us=HISTORY_US,
-                                   start_us=origin + int(self.timestamps_us[0]) - PREROLL_US, **self.events_read)
-        return ShiftedEventSource(source, origin)
+        width, height = self.sensor_size
+
+        def open_from(start_us: int):
+            return open_event_source(self.events_file, history_us=HISTORY_US, start_us=start_us - PREROLL_US,
+                                     width=width, height=height, **self.events_read)
+
+        return ShiftedEventSource(open_from, self.time_origin_us, self.sensor_size,
+                                  first_row_us=self.time_origin_us + int(self.timestamps_us[0]))
 
     def event_source(self):
         return self.events()
@@ -162,16 +171,25 @@ class BenchmarkSequence:
 
 
 class ShiftedEventSource:
-    """A windowed event reader whose times are ``offset_us`` earlier than the file's."""
+    """A windowed event reader whose times are ``offset_us`` earlier than the file's.
 
-    def __init__(self, source, offset_us: int):
-        self._source = source
-        self._offset = int(offset_us)
-        self.width, self.height = source.width, source.height
+    The reader ``open_from(t)`` is opened at the first request, with ``t`` the end of the window
+    it asks for (the first GT row's time for a request by index or for the whole stream's extent).
+    """
+
+    def __init__(self, open_from, offset_us: int, sensor_size: tuple[int, int], *, first_row_us: int):
+        self._open_from, self._source = open_from, None
+        self._offset, self._first_row = int(offset_us), int(first_row_us)
+        self.width, self.height = sensor_size
 
     @property
     def sensor_size(self) -> tuple[int, int]:
         return (self.width, self.height)
+
+    def _reader(self, first_end_us: int | None = None):
+        if self._source is None:
+            self._source = self._open_from(self._first_row if first_end_us is None else first_end_us)
+        return self._source
 
     def _on_file_clock(self, t_us: int) -> int:
         return int(min(max(int(t_us) + self._offset, _INT64.min), _INT64.max))
@@ -187,33 +205,37 @@ class ShiftedEventSource:
         return EventStream(self._shifted(stream.events), self.width, self.height)
 
     def search_time(self, t_us: int, side: str = "left") -> int:
-        return self._source.search_time(self._on_file_clock(t_us), side)
+        t = self._on_file_clock(t_us)
+        return self._reader(t).search_time(t, side)
 
     def slice_time(self, t0: int, t1: int):
-        return self._stream(self._source.slice_time(self._on_file_clock(t0), self._on_file_clock(t1)))
+        t0, t1 = self._on_file_clock(t0), self._on_file_clock(t1)
+        return self._stream(self._reader(t1).slice_time(t0, t1))
 
     def slice_time_right_closed(self, t0: int, t1: int):
-        return self._stream(self._source.slice_time_right_closed(self._on_file_clock(t0), self._on_file_clock(t1)))
+        t0, t1 = self._on_file_clock(t0), self._on_file_clock(t1)
+        return self._stream(self._reader(t1).slice_time_right_closed(t0, t1))
 
     @property
     def events(self):
         return _ShiftedIndex(self)
 
     def __len__(self) -> int:
-        return len(self._source)
+        return len(self._reader())
 
     @property
     def t_first(self) -> int | None:
-        t = self._source.t_first
+        t = self._reader().t_first
         return None if t is None else t - self._offset
 
     @property
     def t_last(self) -> int | None:
-        t = self._source.t_last
+        t = self._reader().t_last
         return None if t is None else t - self._offset
 
     def close(self) -> None:
-        self._source.close()
+        if self._source is not None:
+            self._source.close()
 
 
 class _ShiftedIndex:
@@ -224,7 +246,7 @@ class _ShiftedIndex:
         return len(self._shifted)
 
     def __getitem__(self, key) -> np.ndarray:
-        return self._shifted._shifted(self._shifted._source.events[key])
+        return self._shifted._shifted(self._shifted._reader().events[key])
 
 
 # ---------------------------------------------------------------------- folders and lists
