@@ -457,3 +457,17 @@ def test_read_in_place_gives_the_boxes_of_the_same_data_as_a_sequence_directory(
     for name in trackers:
         in_place = make_tracker(name).track_sequence(seq).boxes
         np.testing.assert_array_equal(in_place, make_tracker(name).track_sequence(converted).boxes, err_msg=name)
+
+
+def test_a_folder_mixing_otb_and_vot_videos_needs_a_format_and_each_reads_its_own(tmp_path):
+    """Like the folders of videos `siamevent simulate` reads: VOT sequences with img/, beside OTB ones."""
+    from siamevent.data.benchmarks import BenchmarkError, detect_format, open_benchmark
+
+    root = make_otb(tmp_path / "videos")
+    make_vot(root)
+    (root / "list.txt").unlink()
+    (root / "ball1" / "color").rename(root / "ball1" / "img")
+    with pytest.raises(BenchmarkError, match="it fits otb, vot"):
+        detect_format(root)
+    assert open_benchmark(root, "otb").names == ["Crossing"]
+    assert open_benchmark(root, "vot").names == ["ball1"]

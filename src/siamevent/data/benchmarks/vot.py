@@ -3,7 +3,7 @@
 Layout::
 
     ROOT/list.txt                      optional: the sequence names
-    ROOT/<sequence>/color/00000001.jpg ... (or the images beside the GT)
+    ROOT/<sequence>/color/00000001.jpg ... (or beside the GT, or in img/: as ``siamevent simulate`` reads VOT)
     ROOT/<sequence>/groundtruth.txt    x,y,w,h or x1,y1,...,x4,y4 per frame, 1-based (converted to 0-based)
 
 Polygons become boxes by ``polygon_rule`` (``axis``, the default, or got10k's ``area``;
@@ -18,8 +18,8 @@ from siamevent.data.benchmarks.otb import VideoFolderSequence, open_video_folder
 
 SPLITS: tuple[str, ...] = ()
 GT_FILE = "groundtruth.txt"
-#: files of a GOT-10k sequence, which a VOT one lacks
-GOT10K_FILES = ("absence.label", "meta_info.ini", "cover.label")
+#: files of GOT-10k and EventVOT sequences, which a VOT one lacks
+OTHER_LAYOUT_FILES = ("absence.label", "meta_info.ini", "cover.label", "absent.txt")
 
 
 def _has_images(folder: Path) -> bool:
@@ -29,9 +29,11 @@ def _has_images(folder: Path) -> bool:
 
 
 def is_sequence(folder: Path) -> bool:
-    if not (folder / GT_FILE).is_file() or any((folder / name).is_file() for name in GOT10K_FILES):
+    from siamevent.data.inputs import IMAGE_SUBDIRS
+
+    if not (folder / GT_FILE).is_file() or any((folder / name).is_file() for name in OTHER_LAYOUT_FILES):
         return False
-    return ((folder / "color").is_dir() and _has_images(folder / "color")) or _has_images(folder)
+    return _has_images(folder) or any((folder / sub).is_dir() and _has_images(folder / sub) for sub in IMAGE_SUBDIRS)
 
 
 class VOTSequence(VideoFolderSequence):
