@@ -58,7 +58,7 @@ def _portable(exc: BaseException) -> BaseException:
         return LiveStreamError(str(exc) or type(exc).__name__)
 
 
-def _read(spec: str, out: "multiprocessing.Queue", stop, parent_pid: int) -> None:
+def _read(spec: str, out: "multiprocessing.Queue", stop, parent_pid: int, relay_port: int | None) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     # The queue's feeder thread writes the batches to the pipe; with the default 5 ms switch
@@ -67,7 +67,7 @@ def _read(spec: str, out: "multiprocessing.Queue", stop, parent_pid: int) -> Non
     from siamevent.live.sources import open_source
 
     try:
-        source = open_source(spec)
+        source = open_source(spec, relay_port)
     except BaseException as exc:
         out.put(_portable(exc))
         return
@@ -112,17 +112,37 @@ class ChildReader:
     def __init__(self, spec: str):
         methods = multiprocessing.get_all_start_methods()
         context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+        # a dv:// stream is read through a StreamGuard of this process (the daemonic child may not
+        # start processes); it holds the verdict on how the stream ended
+        self._guard = self._open_guard(spec)
         self._queue = context.Queue()
         self._stop = context.Event()
-        self._process = context.Process(target=_read, args=(spec, self._queue, self._stop, os.getpid()),
+        relay_port = self._guard.port if self._guard is not None else None
+        self._process = context.Process(target=_read, args=(spec, self._queue, self._stop, os.getpid(), relay_port),
                                         name="siamevent-live-reader", daemon=True)
         self._process.start()
         first = self._get(OPEN_TIMEOUT_S, f"{spec}: the reader did not open the source within {OPEN_TIMEOUT_S:g} s")
         if isinstance(first, BaseException):
+            problem = self._guard.problem() if self._guard is not None else None
             self.close()
-            raise first
+            raise LiveStreamError(problem) if problem else first
         _, self.name, self.width, self.height = first
         self._ended = False
+
+    @staticmethod
+    def _open_guard(spec: str):
+        from siamevent.live.sources import parse_live_input, resolve_host
+        from siamevent.live.stream_guard import StreamGuard
+
+        parsed = parse_live_input(spec)
+        if parsed.kind != "dv":
+            return None
+        return StreamGuard(resolve_host(parsed.host, spec), parsed.port)
+
+    def _problem(self) -> LiveStreamError | None:
+        """The guard's reason the stream did not end cleanly, as an error to raise (None: it ended cleanly)."""
+        problem = self._guard.problem() if self._guard is not None else None
+        return LiveStreamError(problem) if problem else None
 
     def _get(self, timeout: float, message: str):
         try:
@@ -150,9 +170,11 @@ class ChildReader:
         taken = []
         for item in items:
             if isinstance(item, BaseException):
-                raise item
+                raise self._problem() or item
             if item is EndOfStream:
                 self._ended = True
+                if (problem := self._problem()) is not None:
+                    raise problem
                 taken.append(EndOfStream)
             else:
                 events, arrival = item
@@ -168,6 +190,8 @@ class ChildReader:
             self._process.join(timeout=5.0)
         self._queue.close()
         self._queue.cancel_join_thread()
+        if self._guard is not None:
+            self._guard.close()
 
     def __enter__(self) -> "ChildReader":
         return self

@@ -39,6 +39,7 @@ import numpy as np
 
 from siamevent.errors import TrackingError
 from siamevent.events.container import EventStream, empty_events
+from siamevent.live import LiveStreamError
 from siamevent.live.child_reader import ChildReader, EndOfStream
 from siamevent.live.sources import EventSource
 from siamevent.threads import prefer_workqueue_threads
@@ -51,9 +52,12 @@ IDLE_WAIT_S = 0.05
 
 def every_ms_to_us(every_ms: float) -> int:
     """The update step in us, rounded as ``--every-ms`` on a file rounds it."""
-    step = int(round(float(every_ms) * 1000))
+    every_ms = float(every_ms)
+    if not np.isfinite(every_ms) or every_ms <= 0:
+        raise TrackingError(f"--every-ms must be a positive, finite number of milliseconds, got {every_ms}")
+    step = int(round(every_ms * 1000))
     if step <= 0:
-        raise TrackingError(f"--every-ms must be positive, got {every_ms}")
+        raise TrackingError(f"--every-ms {every_ms} rounds to 0 us; the finest interval is 0.001 ms (1 us)")
     return step
 
 
@@ -164,7 +168,8 @@ class BatchFeed:
                     # the stream closed; take what it had delivered before closing
                     while (batch := self._source.poll()) is not None:
                         self._queue.put((batch, time.monotonic()))
-                    self._queue.put(EndOfStream)
+                    problem = self._source.end_problem()
+                    self._queue.put(LiveStreamError(problem) if problem else EndOfStream)
                     return
         except BaseException as exc:  # handed to the main thread, which raises it
             self._queue.put(exc)

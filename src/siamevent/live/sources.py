@@ -21,6 +21,7 @@ import numpy as np
 from siamevent.errors import EventValidationError
 from siamevent.events.container import EVENT_DTYPE, EventStream
 from siamevent.live import LiveStreamError, require_dv
+from siamevent.live.stream_guard import LOOPBACK, StreamGuard, format_url
 
 DV_SCHEME = "dv://"
 CAMERA_PREFIX = "camera"
@@ -37,7 +38,7 @@ class LiveInput:
 
     def __str__(self) -> str:
         if self.kind == "dv":
-            return f"{DV_SCHEME}{self.host}:{self.port}"
+            return format_url(self.host, self.port)
         return CAMERA_PREFIX if self.serial is None else f"{CAMERA_PREFIX}:{self.serial}"
 
 
@@ -60,23 +61,27 @@ def parse_live_input(text: str) -> LiveInput:
         raise LiveStreamError(f"malformed live input {text!r}: expected dv://HOST:PORT or camera[:SERIAL]")
     address = text[len(DV_SCHEME):]
     host, sep, port_text = address.rpartition(":")
-    if host.startswith("[") and host.endswith("]"):  # [::1]:7777
+    bracketed = host.startswith("[") and host.endswith("]")  # [::1]:7777
+    if bracketed:
         host = host[1:-1]
+    if not bracketed and ":" in host:
+        raise LiveStreamError(f"malformed live input {text!r}: write an IPv6 address in brackets, "
+                              "dv://[ADDRESS]:PORT")
     if not sep or not host or "/" in address or not port_text.isdigit() or not 1 <= int(port_text) <= 65535:
         raise LiveStreamError(f"malformed live input {text!r}: expected dv://HOST:PORT with PORT in 1-65535")
     return LiveInput("dv", host=host, port=int(port_text))
 
 
 def resolve_host(host: str, url: str) -> str:
-    """An IP address for ``host`` (dv-processing connects to addresses, not names)."""
+    """An IP address (4 or 6) for ``host``."""
     try:
         return str(ipaddress.ip_address(host))
     except ValueError:
         pass
     try:
-        return socket.gethostbyname(host)
-    except OSError as exc:
-        raise LiveStreamError(f"{url}: cannot resolve host {host!r} ({exc.strerror or exc})") from None
+        return socket.getaddrinfo(host, None, type=socket.SOCK_STREAM)[0][4][0]
+    except (OSError, IndexError) as exc:
+        raise LiveStreamError(f"{url}: cannot resolve host {host!r} ({getattr(exc, 'strerror', None) or exc})") from None
 
 
 def events_from_dv(store, width: int, height: int, source: str) -> EventStream:
@@ -124,6 +129,10 @@ class EventSource(ABC):
     def is_running(self) -> bool:
         """False once the stream has ended (server gone, camera unplugged)."""
 
+    def end_problem(self) -> str | None:
+        """Once the stream has ended: why it did not end cleanly (None: it did, or the source cannot tell)."""
+        return None
+
     def poll(self) -> EventStream | None:
         """The next batch of events (time never decreasing across batches), or None when none is ready."""
         batch = self._next_batch()
@@ -156,10 +165,11 @@ class DvInputSource(EventSource):
     #: seconds one poll keeps taking further packets into its batch (0: one packet a poll)
     gather_s: float = 0.0
 
-    def __init__(self, dv_input, name: str):
+    def __init__(self, dv_input, name: str, guard: StreamGuard | None = None):
         super().__init__()
         self.name = name
         self._input = dv_input
+        self._guard = guard
         if not dv_input.isEventStreamAvailable():
             raise LiveStreamError(f"{name}: the stream carries no events")
         resolution = dv_input.getEventResolution()
@@ -189,22 +199,41 @@ class DvInputSource(EventSource):
     def is_running(self) -> bool:
         return bool(self._input.isRunning())
 
+    def end_problem(self) -> str | None:
+        return self._guard.problem() if self._guard is not None else None
+
     def close(self) -> None:
         self._input = None
+        if self._guard is not None:
+            self._guard.close()
 
 
-def open_network(host: str, port: int) -> DvInputSource:
-    """Connect to a DV network event stream (``dv.io.NetworkReader``)."""
+def open_network(host: str, port: int, relay_port: int | None = None) -> DvInputSource:
+    """Connect to a DV network event stream (``dv.io.NetworkReader``) through a :class:`StreamGuard`.
+
+    With ``relay_port`` the guard runs elsewhere (:class:`~siamevent.live.child_reader.ChildReader`
+    starts it in the tracking process) and listens there; otherwise this call starts one.
+    """
     dv = require_dv()
-    url = f"{DV_SCHEME}{host}:{port}"
+    url = format_url(host, port)
+    guard = None
+    if relay_port is None:
+        guard = StreamGuard(resolve_host(host, url), port)
+        relay_port = guard.port
     try:
-        reader = dv.io.NetworkReader(resolve_host(host, url), int(port))
+        reader = dv.io.NetworkReader(LOOPBACK, int(relay_port))
     except RuntimeError as exc:
+        problem = guard.problem() if guard is not None else None
+        if guard is not None:
+            guard.close()
         reason = str(exc).split(" [")[0]  # drop boost's source location
-        raise LiveStreamError(
-            f"{url}: cannot connect ({reason}); is a DV event stream (e.g. siamevent replay) serving there?"
-        ) from None
-    return DvInputSource(reader, url)
+        raise LiveStreamError(problem or f"{url}: cannot read the stream's header ({reason})") from None
+    try:
+        return DvInputSource(reader, url, guard)
+    except LiveStreamError:
+        if guard is not None:
+            guard.close()
+        raise
 
 
 def open_camera(serial: str | None = None) -> DvInputSource:
@@ -220,12 +249,13 @@ def open_camera(serial: str | None = None) -> DvInputSource:
     return DvInputSource(camera, name)
 
 
-def open_source(text: str) -> DvInputSource:
-    """Open the live input ``text``: ``dv://HOST:PORT`` or ``camera[:SERIAL]``."""
+def open_source(text: str, relay_port: int | None = None) -> DvInputSource:
+    """Open the live input ``text``: ``dv://HOST:PORT`` (through a relay on ``relay_port``, if given)
+    or ``camera[:SERIAL]``."""
     spec = parse_live_input(text)
     require_dv()  # a missing extra is reported before anything else
     if spec.kind == "dv":
-        return open_network(spec.host, spec.port)
+        return open_network(spec.host, spec.port, relay_port)
     return open_camera(spec.serial)
 
 
