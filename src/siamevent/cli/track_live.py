@@ -24,9 +24,9 @@ def reject_live_options(args: argparse.Namespace) -> None:
 
 def run_live_input(args: argparse.Namespace, make_tracker) -> int:
     """Check the options, load the tracker (``make_tracker()``), connect, track, print the summary."""
-    from siamevent.io_utils import check_output_file
+    from siamevent.io_utils import check_output_file, is_stream_target
     from siamevent.live import require_dv
-    from siamevent.live.loop import every_ms_to_us, track_live
+    from siamevent.live.loop import check_live_output, every_ms_to_us, track_live
     from siamevent.live.sources import parse_live_input
 
     parse_live_input(args.input)  # a malformed URL fails before the network is loaded
@@ -41,6 +41,8 @@ def run_live_input(args: argparse.Namespace, make_tracker) -> int:
         raise TrackingError(f"{args.input}: pass --every-ms N, the update interval on the stream's clock")
     every_ms_to_us(args.every_ms)
     check_output_file(args.out, "--out")
+    if not is_stream_target(args.out):
+        check_live_output(args.out)
     if args.duration_s is not None and not args.duration_s > 0:
         raise TrackingError(f"--duration-s must be positive, got {args.duration_s}")
     # Load the network before connecting: a stream that starts on connection
@@ -52,6 +54,12 @@ def run_live_input(args: argparse.Namespace, make_tracker) -> int:
     print(f"{summary['updates']} updates ({summary['skipped']} skipped), latency p50 {summary['latency_p50_ms']} ms "
           f"/ p99 {summary['latency_p99_ms']} ms, {summary['fps']} fps -> {summary['out']} "
           f"(stopped: {summary['stopped']})", flush=True)
+    if summary["stopped"] == "end of stream" and args.duration_s is not None:
+        # a server that was killed closes its connections too: the end alone cannot say which
+        print(f"warning: the stream ended at t = {summary['t_last_us']} us "
+              f"({(summary['t_last_us'] - summary['t_first_us']) / 1e6:.3f} s after its first event, "
+              f"{summary['wall_s']:.1f} s into the run), before --duration-s {args.duration_s:g}; "
+              "a server that stopped or was killed ends a stream the same way", file=sys.stderr)
     if summary["skipped"] and getattr(args, "backend", None) == "torch":
         # onnxruntime needs about half torch's CPU for the fast network (docs/performance.md, "Live tracking")
         print("hint: the tracker fell behind the stream; --backend onnx makes each update cheaper", file=sys.stderr)

@@ -28,16 +28,20 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import queue
 import signal
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TextIO
 
 import numpy as np
 
-from siamevent.errors import TrackingError
+from siamevent.errors import SiamEventError, TrackingError
+from siamevent.io_utils import OutputPathError, is_stream_target
 from siamevent.events.container import EventStream, empty_events
 from siamevent.live import LiveStreamError
 from siamevent.live.child_reader import ChildReader, EndOfStream
@@ -212,6 +216,55 @@ class StopSignals:
             signal.signal(signum, handler)
 
 
+def partial_path(out) -> Path:
+    """Where a live run writes its boxes until it ends: ``BOXES.txt.partial`` beside ``BOXES.txt``."""
+    out = Path(out)
+    return out.with_name(out.name + ".partial")
+
+
+def check_live_output(out) -> Path:
+    """:func:`partial_path` of ``out``; an error if it exists (nothing overwrites what the user may need)."""
+    partial = partial_path(out)
+    if partial.exists() or partial.is_symlink():
+        raise OutputPathError(f"--out {out}: {partial} exists (left by a run that was killed?); "
+                              "move it away or remove it, then run again")
+    return partial
+
+
+@contextlib.contextmanager
+def live_output(out) -> Iterator[TextIO]:
+    """The file a live run writes its boxes to, a line at a time.
+
+    They go to ``OUT.partial`` (which may be followed with ``tail -f``) and replace ``OUT``
+    when the run ends, by the end of the stream, ``--duration-s`` or a stop signal: ``OUT``
+    is never emptied while a run goes on, and a run killed outright leaves it as it was.
+    On an error the boxes so far stay in ``OUT.partial``, which the error names. A device
+    or FIFO (``/dev/stdout``) is written in place.
+    """
+    out = Path(out)
+    if is_stream_target(out):
+        with open(out, "w", encoding="utf-8") as handle:
+            yield handle
+        return
+    partial = check_live_output(out)
+    try:
+        handle = open(partial, "x", encoding="utf-8")
+    except FileExistsError:
+        check_live_output(out)  # raced: word it as if it had been there before
+        raise
+    try:
+        with handle:
+            yield handle
+    except BaseException as exc:
+        if partial.stat().st_size == 0:
+            partial.unlink()
+        elif isinstance(exc, SiamEventError):
+            rows = len(partial.read_text(encoding="utf-8").splitlines())
+            raise LiveStreamError(f"{exc}; the {rows} boxes written before it are in {partial}") from exc
+        raise
+    os.replace(partial, out)
+
+
 def _p99_ms(seconds: list) -> float | None:
     return round(float(np.percentile(np.asarray(seconds) * 1000.0, 99)), 2) if seconds else None
 
@@ -224,6 +277,9 @@ class LiveRun:
     sensor: tuple[int, int]
     step_us: int
     t_first: int | None = None
+    #: the last event's time, and the run's wall time from the connection to its end
+    t_last: int | None = None
+    wall_s: float = 0.0
     rows: int = 0
     skipped: int = 0
     stopped: str = ""
@@ -260,6 +316,8 @@ class LiveRun:
             "template": self.template,
             "buffer_peak_events": self.buffer_peak_events,
             "t_first_us": self.t_first,
+            "t_last_us": self.t_last,
+            "wall_s": round(self.wall_s, 3),
             "every_us": self.step_us,
             "sensor": list(self.sensor),
             "stopped": self.stopped,
@@ -291,7 +349,7 @@ def run_live(source: EventSource, tracker, init_box, every_ms: float, out, *,
 
     # a ChildReader is its own feed (its child process is the reader); any other source gets a thread
     feed_context = contextlib.nullcontext(source) if isinstance(source, ChildReader) else BatchFeed(source)
-    with open(out, "w", encoding="utf-8") as handle, StopSignals() as signals, feed_context as feed:
+    with live_output(out) as handle, StopSignals() as signals, feed_context as feed:
 
         def write_row(t_us: int, box, due_wall: float, skipped: int) -> float:
             handle.write(box_line(box) + "\n")
@@ -359,6 +417,12 @@ def run_live(source: EventSource, tracker, init_box, every_ms: float, out, *,
             elif ended_at is not None:
                 run.stopped = "end of stream"
                 break
+        if clock is None:
+            why = {"end of stream": "before the stream ended", "duration": f"within --duration-s {duration_s:g}",
+                   "interrupted": "before the run was interrupted", "terminated": "before the run was terminated"}
+            raise LiveStreamError(f"{source.name}: no event arrived {why[run.stopped]}; nothing was tracked")
+        run.t_last = t_seen
+        run.wall_s = time.monotonic() - started
     run.paused = int(getattr(tracker, "num_skipped", 0))
     run.template = getattr(tracker, "deferred_template", None) or "events"
     return run.summary()

@@ -16,6 +16,11 @@ waits for the header: a relay thread beside it could never send one.
 from __future__ import annotations
 
 import errno
+try:
+    import fcntl
+    import termios
+except ImportError:  # not POSIX
+    pass
 import multiprocessing
 import os
 import select
@@ -36,6 +41,9 @@ HEADER_TIMEOUT_S = 10.0
 CONNECT_TIMEOUT_S = 10.0
 #: how often the relay looks whether its parent and its reader are still there
 CHECK_S = 0.5
+#: how long the relay waits, at the end, for the reader to read what was sent, and then some more
+CLOSE_WAIT_S = 5.0
+END_GRACE_S = 0.2
 #: the relay's reads from the server
 READ_BYTES = 1 << 18
 LOOPBACK = "127.0.0.1"
@@ -181,20 +189,41 @@ class _Relay:
         return _U32.pack(size) + body, *parse_header(body)
 
     def packets(self, compression: int, streams: dict[int, str]):
-        """Forward whole, checked packets until the server ends."""
+        """Forward whole, checked packets until the server ends: each read's complete packets in one send."""
         while True:
-            out = []
-            while len(self.buffer) >= 8 or not out:
-                stream_id, size = _PACKET_HEADER.unpack(self.take(8))
-                if stream_id not in streams:
-                    raise _Malformed(f"a packet for stream {stream_id}, which the header does not describe")
-                if not 4 < size <= MAX_PACKET_BYTES:
-                    raise _Malformed(f"a packet claims {size:,} bytes (at most {MAX_PACKET_BYTES:,} are accepted)")
-                payload = self.take(size)
-                if compression == 0:
-                    check_packet(payload, streams[stream_id])
-                out.append(_PACKET_HEADER.pack(stream_id, size) + payload)
+            out = [self.packet(compression, streams)]  # waits for the server
+            # then the packets already here; one that is incomplete or bad waits for the next round,
+            # so that the good ones before it are forwarded first
+            while len(self.buffer) >= 8:
+                size = _PACKET_HEADER.unpack_from(self.buffer)[1]
+                if not 4 < size <= MAX_PACKET_BYTES or len(self.buffer) < 8 + size:
+                    break
+                try:
+                    out.append(self.packet(compression, streams))
+                except _Malformed:
+                    break
             self.send(b"".join(out))
+
+    def packet(self, compression: int, streams: dict[int, str]) -> bytes:
+        """The next packet, checked; what it leaves in the buffer is untouched when it is bad."""
+        head = self.take(8)
+        stream_id, size = _PACKET_HEADER.unpack(head)
+        try:
+            if stream_id not in streams:
+                raise _Malformed(f"a packet for stream {stream_id}, which the header does not describe")
+            if not 4 < size <= MAX_PACKET_BYTES:
+                raise _Malformed(f"a packet claims {size:,} bytes (at most {MAX_PACKET_BYTES:,} are accepted)")
+            payload = self.take(size)
+            if compression == 0:
+                try:
+                    check_packet(payload, streams[stream_id])
+                except _Malformed:
+                    self.buffer[:0] = payload
+                    raise
+        except _Malformed:
+            self.buffer[:0] = head
+            raise
+        return head + payload
 
     def send(self, data: bytes) -> None:
         try:
@@ -242,11 +271,27 @@ def _relay(host: str, port: int, url: str, report, parent_pid: int) -> None:
                 verdict = ("error", f"{url}: reading the stream failed ({exc.strerror or exc})")
         # the verdict goes first, so that whoever sees the reader's end can already read it
         report.send(verdict)
+        _let_reader_take_everything(reader)
         try:
             reader.shutdown(socket.SHUT_WR)
         except OSError:
             pass
         reader.close()
+
+
+def _let_reader_take_everything(reader: socket.socket) -> None:
+    """Wait until the reader has read what was sent, then :data:`END_GRACE_S` more: a ``NetworkReader``
+    that sees the end of the stream right behind its last packets drops them."""
+    deadline = time.monotonic() + CLOSE_WAIT_S
+    while time.monotonic() < deadline:
+        try:
+            unsent = struct.unpack("i", fcntl.ioctl(reader.fileno(), termios.TIOCOUTQ, b"\0" * 4))[0]
+        except (OSError, NameError):  # not Linux: the grace alone
+            break
+        if not unsent:
+            break
+        time.sleep(0.01)
+    time.sleep(END_GRACE_S)
 
 
 class StreamGuard:
