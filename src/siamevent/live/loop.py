@@ -418,7 +418,7 @@ def run_live(source: EventSource, tracker, init_box, every_ms: float, out, *,
                 run.stopped = "end of stream"
                 break
         if clock is None:
-            why = {"end of stream": "before the stream ended", "duration": f"within --duration-s {duration_s:g}",
+            why = {"end of stream": "before the stream ended", "duration": f"within --duration-s {duration_s}",
                    "interrupted": "before the run was interrupted", "terminated": "before the run was terminated"}
             raise LiveStreamError(f"{source.name}: no event arrived {why[run.stopped]}; nothing was tracked")
         run.t_last = t_seen

@@ -80,6 +80,7 @@ class EventStreamServer:
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         self._listener = socket.create_server((host, int(port)), family=family)
         self._listener.setblocking(False)
+        self.port = self._listener.getsockname()[1]
         self._clients: list[_Client] = []
         self.dropped = 0
 
