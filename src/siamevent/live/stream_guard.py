@@ -16,11 +16,6 @@ waits for the header: a relay thread beside it could never send one.
 from __future__ import annotations
 
 import errno
-try:
-    import fcntl
-    import termios
-except ImportError:  # not POSIX
-    pass
 import multiprocessing
 import os
 import select
@@ -30,6 +25,12 @@ import time
 import xml.etree.ElementTree as ElementTree
 
 from siamevent.live import LiveStreamError
+
+try:  # to see how much the reader has yet to read (Linux, most POSIX systems)
+    import fcntl
+    import termios
+except ImportError:
+    fcntl = termios = None
 
 #: the largest stream header accepted (one of dv-processing's is about 1 KB)
 MAX_HEADER_BYTES = 1 << 20
@@ -286,7 +287,7 @@ def _let_reader_take_everything(reader: socket.socket) -> None:
     while time.monotonic() < deadline:
         try:
             unsent = struct.unpack("i", fcntl.ioctl(reader.fileno(), termios.TIOCOUTQ, b"\0" * 4))[0]
-        except (OSError, NameError):  # not Linux: the grace alone
+        except (OSError, AttributeError):  # cannot tell: the grace alone
             break
         if not unsent:
             break
