@@ -157,6 +157,9 @@ def assert_complete_box_file(path, rows: int) -> None:
 def test_parse_live_input():
     assert parse_live_input("dv://127.0.0.1:7777") == LiveInput("dv", host="127.0.0.1", port=7777)
     assert parse_live_input("dv://[::1]:80") == LiveInput("dv", host="::1", port=80)
+    assert str(parse_live_input("dv://[::1]:80")) == "dv://[::1]:80"  # brackets kept in every message
+    with pytest.raises(LiveStreamError, match="in brackets"):
+        parse_live_input("dv://::1:80")
     assert parse_live_input("camera") == LiveInput("camera")
     assert parse_live_input("camera:DXA00093") == LiveInput("camera", serial="DXA00093")
     assert str(parse_live_input("dv://127.0.0.1:7777")) == "dv://127.0.0.1:7777"

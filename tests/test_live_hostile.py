@@ -27,9 +27,8 @@ from siamevent.events.io import write_events
 from siamevent.live import LiveStreamError
 from siamevent.live import server as server_module
 from siamevent.live.server import EventStreamServer
-from siamevent.live.sources import parse_live_input
 from test_dv_protocol import parse_stream
-from test_live import PROCESS_TIMEOUT_S, Process, cli, free_port, needs_dv, small_weights, track_args  # noqa: F401
+from test_live import Process, cli, free_port, needs_dv, small_weights, track_args  # noqa: F401 (a fixture)
 
 INIT = "20,14,20,16"
 
@@ -146,9 +145,6 @@ def ipv6_loopback() -> bool:
 @needs_dv
 @pytest.mark.skipif(not ipv6_loopback(), reason="no IPv6 loopback here")
 def test_replay_and_track_speak_ipv6(tmp_path):
-    assert str(parse_live_input("dv://[::1]:7777")) == "dv://[::1]:7777"
-    with pytest.raises(LiveStreamError, match="in brackets"):
-        parse_live_input("dv://::1:7777")
     path = synthetic_file(tmp_path / "e.npz", seconds=0.5)
     with socket.socket(socket.AF_INET6) as sock:
         sock.bind(("::1", 0))
@@ -371,7 +367,8 @@ def test_track_reports_a_reset_stream_and_keeps_its_boxes_in_a_named_partial(sma
 
 
 @needs_dv
-def test_live_track_never_empties_an_existing_out(small_weights, tmp_path):
+@pytest.mark.slow
+def test_live_track_never_empties_an_existing_out(small_weights, tmp_path, capsys):
     """kill -9 mid-run leaves --out as it was; the rerun refuses the partial; a whole run replaces --out
     and, the stream ending before --duration-s, says so."""
     path = synthetic_file(tmp_path / "e.npz", seconds=1.0)
@@ -392,9 +389,8 @@ def test_live_track_never_empties_an_existing_out(small_weights, tmp_path):
     assert out.read_text() == old
     partial = tmp_path / "old.txt.partial"
     assert len(partial.read_text().splitlines()) >= 3
-    rerun = subprocess.run(cli(*track_args(f"dv://{LOOPBACK}:{port}", out, INIT, 20, small_weights)),
-                           capture_output=True, text=True, timeout=PROCESS_TIMEOUT_S)
-    assert rerun.returncode == 1 and "old.txt.partial exists" in rerun.stderr
+    assert main(track_args(f"dv://{LOOPBACK}:{port}", out, INIT, 20, small_weights)) == 1
+    assert "old.txt.partial exists" in capsys.readouterr().err
     partial.unlink()
     replay = Process(cli("replay", str(path), "--port", str(port), "--host", LOOPBACK))
     try:
