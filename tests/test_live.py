@@ -540,3 +540,34 @@ def test_the_child_reader_exits_when_its_parent_is_killed(shared_data):
     finally:
         parent.kill()
         replay.stop()
+
+
+def compiled_signatures() -> dict:
+    """Every numba kernel of siamevent, with the signatures compiled (or loaded from the cache) so far."""
+    from numba.core.registry import CPUDispatcher
+
+    return {f"{name}.{attr}": len(obj.signatures) for name, module in list(sys.modules.items())
+            if name.startswith("siamevent") for attr, obj in vars(module).items() if isinstance(obj, CPUDispatcher)}
+
+
+def test_warm_up_leaves_no_kernel_to_compile_for_the_first_live_updates(tmp_path):
+    """A live stream starts at its first event: no template at init, then one from the first
+    window. With a cold numba cache each kernel the warm-up missed cost a compile of about a
+    second in the first live updates, which skipped while it ran."""
+    from siamevent.live.loop import warm_up
+    from siamevent.tracking.config import tracker_preset
+    from siamevent.tracking.siamevent_tracker import SiamEventTracker
+
+    torch.manual_seed(0)
+    tracker = SiamEventTracker(SiamEventNet(SMALL_MODEL), SMALL_MODEL, tracker_preset("fast"))
+    warm_up(tracker)
+    before = compiled_signatures()
+    stream, boxes, _ = moving_square(num_steps=20, speed_px=1.0)
+    step = 20_000
+    times = timestamps_every(stream.t_first, stream.t_last, step / 1000)
+    edges = [stream.t_first - 1, stream.t_first, *times[1:].tolist(), stream.t_last]  # the init sees one instant
+    rows = RowCounter()
+    source = MemorySource(stream, edges, release=lambda j: len(rows.records) >= j - 2)
+    summary = run_live(source, tracker, boxes[0], step / 1000, tmp_path / "live.txt", json_lines=rows)
+    assert summary["template"] == "first_window" and summary["rows"] > 5
+    assert compiled_signatures() == before

@@ -429,20 +429,29 @@ def run_live(source: EventSource, tracker, init_box, every_ms: float, out, *,
 
 
 def warm_up(tracker, updates: int = 3) -> None:
-    """Run an init and a few updates on synthetic events before the stream starts.
+    """Run the calls a live run makes, on synthetic events, before the stream starts.
 
-    The first calls pay one-off costs (numba loading its cached kernels, torch's
-    first allocations) that would otherwise land on the first live updates as
-    latency. The real ``init`` afterwards resets the tracker's state.
+    The first calls pay one-off costs (numba compiling or loading its kernels for each array
+    layout, torch's first allocations) that would otherwise land on the first live updates
+    as latency, and make them skip. A live stream starts at its first event, so its init has
+    no events and the template comes from the first window that shows the target: that path
+    runs too, after one with a template at init. The real ``init`` afterwards resets the
+    tracker's state.
     """
     rng = np.random.default_rng(0)
     size, count, step = 128, 6000, 20_000
     t = np.sort(rng.integers(0, step * (updates + 1), count))
     x, y = rng.integers(34, 94, count), rng.integers(34, 94, count)
     stream = EventStream.from_arrays(x, y, t, rng.integers(0, 2, count), size, size)
-    tracker.init(tracker.init_events(stream, step), (44.0, 44.0, 40.0, 40.0), step)
-    for k in range(1, updates):
-        tracker.update(tracker.window(stream, k * step, (k + 1) * step), (k + 1) * step)
+    box = (44.0, 44.0, 40.0, 40.0)
+    for init_at in (step, stream.t_first):  # a template at init, then one deferred to the first window
+        buffer = EventBuffer(size, size)
+        buffer.append(stream.slice_time_right_closed(stream.t_first - 1, init_at))
+        tracker.init(tracker.init_events(buffer.stream(), init_at), box, init_at)
+        for k in range(1, updates + 1):
+            t_prev, t_now = init_at + (k - 1) * step, init_at + k * step
+            buffer.append(stream.slice_time_right_closed(t_prev, t_now))  # windows as run_live builds them
+            tracker.update(tracker.window(buffer.stream(), t_prev, t_now), t_now)
 
 
 #: where track_live reads the input: "process" (a child process, the default) or "thread"
