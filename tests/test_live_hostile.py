@@ -338,7 +338,7 @@ def test_track_exits_non_zero_on_a_stream_without_events_or_with_bad_data(name, 
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err and "Traceback" not in err, err
     left = sorted(p.name for p in tmp_path.iterdir())  # no empty boxes file; boxes so far, if any, named
-    assert left == [] or (left == ["boxes.txt.partial"] and "boxes written before it are in" in err), left
+    assert left == [] or (left == ["boxes.txt.partial"] and "boxes written before it (" in err), left
 
 
 def paced(data_packets, header, pause_s: float, then: str):

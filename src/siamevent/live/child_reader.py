@@ -137,7 +137,7 @@ class ChildReader:
         parsed = parse_live_input(spec)
         if parsed.kind != "dv":
             return None
-        return StreamGuard(resolve_host(parsed.host, spec), parsed.port)
+        return StreamGuard(resolve_host(parsed.host, spec), parsed.port, url=str(parsed))
 
     def _problem(self) -> LiveStreamError | None:
         """The guard's reason the stream did not end cleanly, as an error to raise (None: it ended cleanly)."""

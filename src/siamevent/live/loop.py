@@ -260,7 +260,7 @@ def live_output(out) -> Iterator[TextIO]:
             partial.unlink()
         elif isinstance(exc, SiamEventError):
             rows = len(partial.read_text(encoding="utf-8").splitlines())
-            raise LiveStreamError(f"{exc}; the {rows} boxes written before it are in {partial}") from exc
+            raise LiveStreamError(f"{exc}; the boxes written before it ({rows} rows) are in {partial}") from exc
         raise
     os.replace(partial, out)
 

@@ -218,7 +218,7 @@ def open_network(host: str, port: int, relay_port: int | None = None) -> DvInput
     url = format_url(host, port)
     guard = None
     if relay_port is None:
-        guard = StreamGuard(resolve_host(host, url), port)
+        guard = StreamGuard(resolve_host(host, url), port, url=url)
         relay_port = guard.port
     try:
         reader = dv.io.NetworkReader(LOOPBACK, int(relay_port))

@@ -296,14 +296,15 @@ def _let_reader_take_everything(reader: socket.socket) -> None:
 
 
 class StreamGuard:
-    """Connect to ``host:port`` through a relay process; :attr:`port` is where a ``NetworkReader`` connects.
+    """Connect to ``host:port`` (an address) through a relay process; :attr:`port` is where a
+    ``NetworkReader`` connects. Messages name the stream ``url`` (by default ``dv://host:port``).
 
     Raises :class:`LiveStreamError` when the server cannot be reached. :meth:`problem` is the
     relay's last word once the stream ended: None for a clean end, else a one-line reason.
     """
 
-    def __init__(self, host: str, port: int):
-        self.url = format_url(host, port)
+    def __init__(self, host: str, port: int, url: str | None = None):
+        self.url = url or format_url(host, port)
         methods = multiprocessing.get_all_start_methods()
         context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
         self._reports, report = context.Pipe(duplex=False)
