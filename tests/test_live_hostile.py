@@ -133,6 +133,33 @@ def test_a_probe_does_not_start_playback_and_a_later_client_gets_everything(tmp_
     assert len(parse_stream(bytes(client.data))[1]) == 100_000
 
 
+@needs_dv
+@pytest.mark.parametrize("once", [False, True], ids=["serving-on", "once"])
+def test_replay_starts_over_for_the_next_client_unless_once(once, tmp_path):
+    path = synthetic_file(tmp_path / "e.npz")
+    port = free_port()
+    replay = Process(cli("replay", str(path), "--port", str(port), "--host", LOOPBACK, "--json",
+                         *(["--once"] if once else [])))
+    try:
+        replay.wait_for_line(lambda line: "waiting for a client" in line)
+        leaving = connect(port)
+        time.sleep(0.5)  # playback has started for it
+        leaving.close()
+        if not once:
+            time.sleep(0.5)
+            client = ReadingClient(port).finish()
+        rc, lines, err = replay.finish()
+    finally:
+        replay.stop()
+    assert rc == 0, err
+    summary = json.loads(lines[-1])
+    if once:
+        assert summary["stopped"] == "clients gone" and summary["restarts"] == 0
+    else:
+        assert summary["stopped"] == "end of file" and summary["restarts"] == 1 and summary["events"] == 100_000
+        assert len(parse_stream(bytes(client.data))[1]) == 100_000
+
+
 def ipv6_loopback() -> bool:
     try:
         with socket.socket(socket.AF_INET6) as sock:

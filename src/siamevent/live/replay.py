@@ -6,8 +6,8 @@ dv-processing's wire format, by :class:`~siamevent.live.server.EventStreamServer
 (plain sockets: dv-processing's own ``NetworkWriter`` keeps a core busy, and on a
 2-core machine that core is the tracker's). The server waits for its first client
 (one that stays connected: a port probe does not count) before sending, so nothing is
-lost; if every client leaves before the end, it waits again and starts over. Events are then sent when the wall clock reaches
-their time (times ``1 / speed``), in packets at least :data:`PACKET_S` of wall time
+lost; if every client leaves before the end, it waits again and starts over. Events are
+then sent when the wall clock reaches their time (times ``1 / speed``), in packets at least :data:`PACKET_S` of wall time
 apart (a camera's USB transfers group events the same way; at millions of events a
 second, sending whatever was due at each turn of the loop made packets of 50 events).
 With ``loop`` the file repeats, each pass shifted so the stream's time keeps increasing.
