@@ -54,6 +54,15 @@ def add_weights_option(parser: argparse.ArgumentParser, default_help: str) -> No
                              "several checkpoints as one ensemble")
 
 
+def add_device_option(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--device {auto,cpu,cuda}`` (:func:`siamevent.devices.choose_device`)."""
+    from siamevent.devices import DEVICE_CHOICES
+
+    parser.add_argument("--device", default="auto", choices=DEVICE_CHOICES,
+                        help=f"where {what} runs: auto (CUDA when a GPU is visible, else the CPU; the default), "
+                             "cpu, or cuda (an error without a GPU)")
+
+
 def chosen_weights(values: list[str] | None):
     """``--weights`` as ``from_pretrained`` takes it: None, one path, or a list for an ensemble."""
     if not values:

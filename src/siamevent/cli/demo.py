@@ -11,8 +11,8 @@ def register(subparsers) -> None:
         help="track a generated scene with the shipped weights and write a video",
         description=(
             "Generate one procedural scene, track its target with the shipped weights and write "
-            "demo.mp4 (or demo.gif), boxes.txt and the scene's sequence directory into --out; "
-            "prints the success score."
+            "demo.mp4 (H.264), boxes.txt and the scene's sequence directory into --out; "
+            "prints the success score (OTB success AUC against the scene's ground truth, 0-1)."
         ),
     )
     parser.add_argument("--out", default="siamevent-demo", metavar="DIR", help="output folder (default ./siamevent-demo)")
@@ -23,12 +23,13 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from siamevent.cli.track import success_phrase
     from siamevent.pipelines import run_demo
 
     options = {} if args.seed is None else {"seed": args.seed}
     summary = run_demo(args.out, config=args.config, weights=args.weights, **options)
     print(f"{summary['frames']} frames in {summary['seconds']:.3f} s ({summary['fps']} fps)")
-    print(f"success score {summary['success']:.3f}")
+    print(success_phrase(summary["success"]))
     print(f"boxes: {summary['out']}")
     print(f"video: {summary['video']}")
     return 0

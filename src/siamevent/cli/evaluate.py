@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from siamevent.cli import add_weights_option, chosen_weights
+from siamevent.cli import add_device_option, add_weights_option, chosen_weights
 
 
 def register(subparsers) -> None:
@@ -32,6 +32,7 @@ def register(subparsers) -> None:
     parser.add_argument("--include-first", action="store_true",
                         help="score the first (init) frame too, as OTB does (default: excluded, as GOT-10k)")
     add_weights_option(parser, "the shipped weights of the siamevent tracker")
+    add_device_option(parser, "the siamevent tracker's network")
     parser.add_argument("--tracker-set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a field of the siamevent tracker's config, e.g. "
                              "--tracker-set num_scales=3 (repeatable; docs/tracking.md)")
@@ -52,6 +53,7 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
 
+    from siamevent.devices import choose_device
     from siamevent.errors import SiamEventError
     from siamevent.evaluation.experiment import run_experiment
     from siamevent.evaluation.protocol import OTB_TRE_SEGMENTS, Protocol
@@ -69,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
     options = {"siamevent": parse_tracker_overrides(args.tracker_set)}
     if args.weights:
         options["siamevent"]["weights"] = chosen_weights(args.weights)
+    if choose_device(args.device).type == "cuda":  # CPU runs keep the settings (and the resume) of before
+        options["siamevent"]["device"] = "cuda"
     if args.siamfc_weights:
         for name in ("siamfc", "siamfc-blur8", "siamfc-blur16"):
             options[name] = {"weights": args.siamfc_weights}

@@ -69,13 +69,25 @@ def format_info(info: dict) -> str:
             f"positives:   {info['num_positive']:,} ({100 * info['num_positive'] / n:.1f}%)",
             f"event rate:  {format_rate(info['event_rate_hz'])}",
         ]
+    if "rpg_objects" in info:
+        lines.append(f"objects:     {', '.join(info['rpg_objects']) or 'none'} (RPG groundtruth/; "
+                     "siamevent track FOLDER --gt-name NAME)")
     return "\n".join(lines)
 
 
 def run(args) -> int:
+    from siamevent.data.rpg import RPG_EVENTS_FILE, RPG_SENSOR_SIZE, is_rpg_recording, rpg_objects
     from siamevent.events.io import describe_events
 
+    options = read_options(args)
+    path, objects = args.path, None
+    if is_rpg_recording(args.path):  # events.txt + groundtruth/: summarise the events, name the objects
+        path, objects = f"{args.path.rstrip('/')}/{RPG_EVENTS_FILE}", list(rpg_objects(args.path))
+        options["width"] = options["width"] or RPG_SENSOR_SIZE[0]
+        options["height"] = options["height"] or RPG_SENSOR_SIZE[1]
     with one_line_warnings("info"):
-        info = describe_events(args.path, **read_options(args))
+        info = describe_events(path, **options)
+    if objects is not None:
+        info["rpg_objects"] = objects
     print(json.dumps(info) if args.json else format_info(info))
     return 0

@@ -55,8 +55,9 @@ def register(subparsers) -> None:
     )
     parser.add_argument(
         "--fps", type=float, default=None, metavar="F",
-        help="input frame rate; overrides meta.json and the video container "
-        "(ignored when the folder has timestamps.txt; default 30)",
+        help="input frame rate where the input does not give one: an image folder without timestamps.txt "
+        "or a meta.json fps, and over a video container's rate (default 30); timestamps.txt and meta.json "
+        "win, and a --fps that disagrees with them is ignored with a warning (edit meta.json to change it)",
     )
     parser.add_argument("--no-blur", action="store_true", help="do not write the blur_8/ and blur_16/ frames")
     parser.add_argument(

@@ -13,11 +13,10 @@ __all__ = ["is_live_input", "reject_live_options", "run_live_input"]
 
 
 def reject_live_options(args: argparse.Namespace) -> None:
-    """``--json-lines``, ``--duration-s`` and ``--live-reader`` mean nothing for a file: a one-line error
-    rather than silence."""
-    if args.json_lines or args.duration_s is not None or args.live_reader is not None:
+    """``--duration-s`` and ``--live-reader`` mean nothing for a file: a one-line error rather than silence."""
+    if args.duration_s is not None or args.live_reader is not None:
         raise TrackingError(
-            f"{args.input}: --json-lines, --duration-s and --live-reader apply to live inputs "
+            f"{args.input}: --duration-s and --live-reader apply to live inputs "
             "(dv://HOST:PORT, camera[:SERIAL]) only"
         )
 

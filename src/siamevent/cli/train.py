@@ -43,6 +43,11 @@ def register(subparsers) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override any field, e.g. --set model.representation=count2 "
                              "--set train.pairs.edge_init=false (repeatable)")
+    parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None,
+                        help="where the network trains: auto (CUDA when a GPU is visible), cpu, or cuda (an error "
+                             "without a GPU); default: train.device of the config (auto)")
+    parser.add_argument("--amp", action="store_true",
+                        help="CUDA: train in mixed precision (float16 autocast with loss scaling; train.amp)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(func=run, output_folders=("out",))
 
@@ -96,6 +101,10 @@ def build_config(args: argparse.Namespace):
         changes["val_protocol"] = args.val_protocol
     if args.val_segments is not None:
         changes["val_segments"] = args.val_segments
+    if args.device is not None:
+        changes["device"] = args.device
+    if args.amp:
+        changes["amp"] = True
     if changes:
         config = config.replace(train=config.train.replace(**changes))
     return config
@@ -113,6 +122,17 @@ def normalise_set_item(item: str) -> str:
     if not sep:
         return item  # the config's own check names the expected key=value form
     return f"{key}={override_as_yaml(parse_override_value(raw, '--set', item))}"
+
+
+def check_train_device(train_config) -> None:
+    """``--device cuda`` without a GPU, or ``--amp`` off CUDA, fails as one line before any set-up."""
+    from siamevent.devices import choose_device
+    from siamevent.errors import ConfigError
+
+    device = choose_device(train_config.device)
+    if train_config.amp and device.type != "cuda":
+        raise ConfigError(f"--amp (train.amp) is mixed precision on CUDA, and this run trains on {device.type}; "
+                          "drop --amp")
 
 
 def check_model_builds(config) -> None:
@@ -141,6 +161,7 @@ def run(args: argparse.Namespace) -> int:
     from siamevent.training.trainer import train
 
     config = build_config(args)
+    check_train_device(config.train)
     check_model_builds(config)
     check_output_folder(args.out, "--out")
     summary = train(config, args.out, resume=args.resume, progress=False if args.no_progress else None)

@@ -25,6 +25,8 @@ from siamevent.errors import SequenceError
 
 RPG_OBJECTS = ("head", "drone", "books", "monitor", "cup")
 RPG_SENSOR_SIZE = (240, 180)
+RPG_EVENTS_FILE = "events.txt"
+RPG_GT_DIR = "groundtruth"
 
 
 def read_rpg_groundtruth(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
@@ -39,6 +41,29 @@ def read_rpg_groundtruth(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarra
     if table.shape[1] != 5 or len(table) == 0:
         raise SequenceError(f"{path}: expected rows of 5 values t_us,x,y,w,h, got shape {table.shape}")
     return np.rint(table[:, 0]).astype(np.int64), table[:, 1:].astype(np.float64)
+
+
+def is_rpg_recording(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is an RPG recording folder: ``events.txt`` beside a ``groundtruth/`` folder."""
+    path = Path(path)
+    return (path / RPG_EVENTS_FILE).is_file() and (path / RPG_GT_DIR).is_dir()
+
+
+def rpg_objects(recording_dir: str | os.PathLike) -> tuple[str, ...]:
+    """The annotated objects of a recording: the names of its ``groundtruth/*.txt`` files, sorted."""
+    return tuple(sorted(p.stem for p in (Path(recording_dir) / RPG_GT_DIR).glob("*.txt") if p.is_file()))
+
+
+def rpg_object_groundtruth(recording_dir: str | os.PathLike, name: str | None) -> tuple[np.ndarray, np.ndarray]:
+    """``(timestamps_us, boxes)`` of object ``name`` of a recording; a clear error naming the
+    objects there when ``name`` is missing or unknown (CLI: --gt-name)."""
+    objects = rpg_objects(recording_dir)
+    if name is None or name not in objects:
+        where = f"{recording_dir}: an RPG recording (events.txt + {RPG_GT_DIR}/)"
+        choice = ", ".join(objects) if objects else f"none: {RPG_GT_DIR}/ holds no .txt files"
+        problem = "pass --gt-name NAME for one object's ground truth" if name is None else f"has no object {name!r}"
+        raise SequenceError(f"{where}; {problem} (objects: {choice}), or --init x,y,w,h with --every-ms")
+    return read_rpg_groundtruth(Path(recording_dir) / RPG_GT_DIR / f"{name}.txt")
 
 
 def build_rpg_dataset(recording_dir: str | os.PathLike, out_dir: str | os.PathLike, *,

@@ -42,6 +42,7 @@ from siamevent.events.container import EventStream, empty_events
 from siamevent.live.child_reader import ChildReader, EndOfStream
 from siamevent.live.sources import EventSource
 from siamevent.threads import prefer_workqueue_threads
+from siamevent.tracking.base import box_json_fields
 
 #: how long the reader thread sleeps when the source has nothing new
 POLL_S = 0.001
@@ -267,7 +268,7 @@ def run_live(source: EventSource, tracker, init_box, every_ms: float, out, *,
     """Track through ``source`` in real time, writing one ``x,y,w,h`` line per processed update to ``out``.
 
     The first line is the init box at ``t_first``. Each line is flushed as it is
-    written; ``json_lines`` (e.g. ``sys.stdout``) gets ``{"t_us", "box",
+    written; ``json_lines`` (e.g. ``sys.stdout``) gets ``{"t_us", "box", "confidence", "state",
     "latency_ms", "skipped"}`` per line too. Stops at the end of the stream, after
     ``duration_s`` wall-clock seconds, or on SIGINT / SIGTERM, and returns
     :meth:`LiveRun.summary`.
@@ -293,7 +294,7 @@ def run_live(source: EventSource, tracker, init_box, every_ms: float, out, *,
             handle.flush()
             latency = time.monotonic() - due_wall
             if json_lines is not None:
-                record = {"t_us": int(t_us), "box": [round(float(v), 2) for v in box],
+                record = {"t_us": int(t_us), **box_json_fields(box),
                           "latency_ms": round(latency * 1000.0, 3), "skipped": skipped}
                 json_lines.write(json.dumps(record) + "\n")
                 json_lines.flush()

@@ -56,6 +56,14 @@ def as_tracked_box(box) -> TrackedBox:
     return box if isinstance(box, TrackedBox) else TrackedBox(box)
 
 
+def box_json_fields(box) -> dict:
+    """``{"box", "confidence", "state"}`` of one box as JSON rows carry them (``--json-lines``):
+    the box to 2 decimals, the confidence to 4 (null where the tracker has none)."""
+    box = as_tracked_box(box)
+    confidence = round(box.confidence, 4) if np.isfinite(box.confidence) else None
+    return {"box": [round(float(v), 2) for v in box], "confidence": confidence, "state": box.state}
+
+
 @dataclass
 class TrackResult:
     """Boxes per requested timestamp, the compute time each took (seconds), and the

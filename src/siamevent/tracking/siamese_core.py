@@ -46,7 +46,8 @@ ONLINE_FILTER_WARMUP = 3
 
 
 class TorchBranches:
-    """Run a ``features`` / ``correlate`` network in eval mode without autograd."""
+    """Run a ``features`` / ``correlate`` network in eval mode without autograd, on the device
+    its parameters are on (crops go there, response maps come back as numpy)."""
 
     def __init__(self, net):
         import torch
@@ -54,10 +55,14 @@ class TorchBranches:
         self._torch = torch
         self.net = net.eval()
         self.has_scale_head = getattr(net, "scale_head", None) is not None
+        self.device = next(net.parameters()).device
+
+    def _tensor(self, array: np.ndarray):
+        return self._torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32)).to(self.device)
 
     def template(self, z: np.ndarray):
         with self._torch.inference_mode():
-            return self.net.template_features(self._torch.from_numpy(np.ascontiguousarray(z, dtype=np.float32)))
+            return self.net.template_features(self._tensor(z))
 
     def responses(self, template_features, x: np.ndarray) -> np.ndarray:
         return self._run(template_features, x, with_scales=False)[0]
@@ -73,13 +78,13 @@ class TorchBranches:
     def _run(self, template_features, x: np.ndarray, with_scales: bool, with_features: bool = False):
         torch = self._torch
         with torch.inference_mode():
-            xf = self.net.features(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)))
+            xf = self.net.features(self._tensor(x))
             # A template batch of 1 is shared by every scale (siamevent.models.head).
             out = self.net.correlate(template_features, xf)
-            scales = self.net.scale_maps(template_features, xf).numpy() if with_scales else None
+            scales = self.net.scale_maps(template_features, xf).cpu().numpy() if with_scales else None
         if with_features:
-            return out[:, 0].numpy(), scales, xf.numpy()
-        return out[:, 0].numpy(), scales
+            return out[:, 0].cpu().numpy(), scales, xf.cpu().numpy()
+        return out[:, 0].cpu().numpy(), scales
 
 
 def as_branches(net):

@@ -105,23 +105,26 @@ class SiamEventTracker(EventTracker):
 
     @classmethod
     def from_pretrained(cls, config: str = "fast", weights: str | os.PathLike | None = None,
-                        **overrides) -> "SiamEventTracker":
+                        device: str = "cpu", **overrides) -> "SiamEventTracker":
         """The tracker of preset ``config`` ("fast" or "paper") with its trained network.
 
         ``weights`` defaults to the checkpoint shipped in ``siamevent/weights/<config>/``; a
-        list of checkpoints makes an ensemble (:meth:`ensemble`);
+        list of checkpoints makes an ensemble (:meth:`ensemble`); ``device`` ("auto", "cpu"
+        or "cuda", :func:`siamevent.devices.choose_device`) is where the torch network runs;
         ``overrides`` are :class:`TrackerConfig` fields (e.g. ``backend="onnx"``).
         """
+        from siamevent.devices import choose_device
         from siamevent.tracking.pretrained import load_pretrained
 
         tracker_config = tracker_preset(config, **overrides)
+        where = choose_device(device)
         if isinstance(weights, (list, tuple)):
-            return cls.ensemble(weights, tracker_config)
+            return cls.ensemble(weights, tracker_config, where)
         net, model_config = load_pretrained(config, weights)
-        return cls(net, model_config, tracker_config)
+        return cls(net.to(where), model_config, tracker_config)
 
     @classmethod
-    def ensemble(cls, weights, config: TrackerConfig) -> "SiamEventTracker":
+    def ensemble(cls, weights, config: TrackerConfig, device="cpu") -> "SiamEventTracker":
         """One tracker searching with several checkpoints at once (their responses averaged;
         :mod:`siamevent.tracking.ensemble`). They must share embedding and crop sizes."""
         from siamevent.tracking.ensemble import EnsembleBranches
@@ -130,7 +133,7 @@ class SiamEventTracker(EventTracker):
         if config.backend == "onnx":
             raise TrackingError("an ensemble of checkpoints runs with the torch backend; drop backend=onnx "
                                 "(--backend onnx) or track with one checkpoint")
-        loaded = [load_pretrained(weights=path) for path in weights]
+        loaded = [(net.to(device), model) for net, model in (load_pretrained(weights=path) for path in weights)]
         nets, models = [net for net, _ in loaded], [model for _, model in loaded]
         return cls(nets[0], models[0], config, branches=EnsembleBranches(nets, models))
 

@@ -261,6 +261,8 @@ class TrainConfig(StrictConfig):
     #: torch threads per process on the CPU (0 leaves torch's default)
     num_threads: int = 0
     device: Literal["auto", "cpu", "cuda"] = "auto"
+    #: on CUDA, mixed precision: float16 autocast for the forward pass, with loss scaling (CLI: --amp)
+    amp: bool = False
 
     def __post_init__(self) -> None:
         for name in ("epochs", "epoch_size", "batch_size", "checkpoint_every_steps", "val_every_steps", "val_segments"):

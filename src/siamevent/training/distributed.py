@@ -30,14 +30,10 @@ class DistributedContext:
 
 
 def choose_device(preference: str, local_rank: int = 0) -> torch.device:
-    """``auto`` picks CUDA when present; ``cuda`` without a GPU falls back to an explicit error."""
-    from siamevent.errors import ConfigError
+    """``auto`` picks CUDA when present; ``cuda`` without a GPU is an explicit error."""
+    from siamevent.devices import choose_device as device_for
 
-    if preference == "cpu" or (preference == "auto" and not torch.cuda.is_available()):
-        return torch.device("cpu")
-    if not torch.cuda.is_available():
-        raise ConfigError("TrainConfig.device='cuda' but no CUDA GPU is visible; use device=auto or cpu")
-    return torch.device("cuda", local_rank % torch.cuda.device_count())
+    return device_for(preference, local_rank)
 
 
 def init_distributed(device_preference: str = "auto") -> DistributedContext:

@@ -60,7 +60,7 @@ FINAL_FILE = "model.pt"
 BEST_FILE = "best.pt"
 VAL_CHECKPOINT_DIR = "val"
 #: train-config fields a resumed run may change without breaking exactness
-RESUMABLE_CHANGES = ("epochs", "checkpoint_every_steps", "num_workers", "num_threads", "device",
+RESUMABLE_CHANGES = ("epochs", "checkpoint_every_steps", "num_workers", "num_threads", "device", "amp",
                      "val_dir", "val_split", "val_every_steps", "val_tracker", "val_tracker_set",
                      "keep_val_checkpoints")
 
@@ -550,6 +550,8 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
             persistent_workers=train_cfg.num_workers > 0,
         )
         ending: BaseException | None = None
+        mixed_precision = train_cfg.amp and context.device.type == "cuda"
+        scaler = torch.amp.GradScaler("cuda", enabled=mixed_precision)
         try:
             for epoch in range(start_epoch, train_cfg.epochs):
                 lr = train_cfg.learning_rate(epoch)
@@ -558,13 +560,14 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
                 first = start_step if epoch == start_epoch else 0
                 batches.epoch, batches.start_step = epoch, first
                 for step_in_epoch, batch in enumerate(_watched(loader, out_dir), start=first):
-                    output = model(batch)
-                    terms = {}
-                    if isinstance(output, tuple):
-                        output, terms = output
-                    logistic = balanced_logistic_loss(output, train_cfg.label_radius, batch.get("negatives"),
-                                                      train_cfg.label_sigma)
-                    loss = logistic + sum(term_weights[name] * term for name, term in terms.items())
+                    with torch.autocast(context.device.type, dtype=torch.float16, enabled=mixed_precision):
+                        output = model(batch)
+                        terms = {}
+                        if isinstance(output, tuple):
+                            output, terms = output
+                        logistic = balanced_logistic_loss(output, train_cfg.label_radius, batch.get("negatives"),
+                                                          train_cfg.label_sigma)
+                        loss = logistic + sum(term_weights[name] * term for name, term in terms.items())
                     # The log's "loss" is the logistic loss alone, comparable across runs with and
                     # without the other terms (logged as "distill", "distill_features" and "scale").
                     loss_value = mean_across_processes(float(logistic.detach()), context)
@@ -577,8 +580,9 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
                             "lower train.lr_initial (--set train.lr_initial=...) and start a new --out"
                         )
                     optimizer.zero_grad(set_to_none=True)
-                    loss.backward()
-                    optimizer.step()
+                    scaler.scale(loss).backward()
+                    scaler.step(optimizer)  # optimizer.step(), unless loss scaling found inf gradients
+                    scaler.update()
                     global_step += 1
                     steps_this_run += 1
                     record = {
