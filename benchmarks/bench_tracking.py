@@ -22,6 +22,14 @@ when present, otherwise random (speed does not depend on values).
 ``--checkpoints`` adds rows for other networks (a wider one, say), each tracked with the `fast`
 tracker preset, in the same run as the shipped ones; ``--tracker-set`` changes that preset for
 those rows only, as ``siamevent track --tracker-set`` does (``motion_compensation=true``, say).
+
+The speed bar of ``siamevent track``: the shipped default (the ``fast`` preset with its shipped
+weights, online filter on) against a baseline (the same without the online filter, the default
+before it) on a held-out sequence, ``--steps`` updates every ``--every-ms`` from its first GT row,
+start-up removed (weights loaded before the clock starts, the first updates not timed). The two
+alternate ``--rounds`` times, so a load that changes during the run hits both alike:
+
+    python benchmarks/bench_tracking.py --track-bar SEQUENCE_DIR [--steps 300] [--every-ms 10] [--rounds 2]
 """
 
 from __future__ import annotations
@@ -69,9 +77,17 @@ def main() -> None:
                         help="also time these networks, with the fast tracker preset")
     parser.add_argument("--tracker-set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a field of the fast preset for the --checkpoints rows (repeatable)")
+    parser.add_argument("--track-bar", metavar="SEQUENCE_DIR", default=None,
+                        help="time only the shipped default against its baseline on this held-out sequence")
+    parser.add_argument("--steps", type=int, default=300, help="--track-bar: updates (default 300)")
+    parser.add_argument("--every-ms", type=float, default=10.0, help="--track-bar: update interval (default 10)")
+    parser.add_argument("--rounds", type=int, default=2, help="--track-bar: alternating runs of each (default 2)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     numba.set_num_threads(args.threads)
+    if args.track_bar:
+        track_bar(args.track_bar, args.steps, args.every_ms, args.rounds, args.threads)
+        return
 
     scene = generate_scene(SceneConfig(duration_us=int(args.frames * 20_000), blur_ns=()), SCENE_SEED)
     stream, box, timestamps = scene.events, scene.boxes[0], scene.timestamps_us[: args.frames + 1]
@@ -105,6 +121,39 @@ def main() -> None:
             print(f"  ratio pipeline / bare forward: wall {pipeline.wall_s.mean() / bare.wall_s.mean():.3f} "
                   f"(medians {pipeline.median_ms / bare.median_ms:.3f}), "
                   f"cpu {pipeline.cpu_s.mean() / bare.cpu_s.mean():.3f}")
+
+
+def track_bar(sequence_dir: str, steps: int, every_ms: float, rounds: int, threads: int) -> None:
+    import os
+
+    import numpy as np
+
+    from siamevent.data.sequence import Sequence
+    from siamevent.tracking.render import timestamps_every
+
+    sequence = Sequence(sequence_dir, stream_events=True)
+    start = int(sequence.timestamps_us[0])
+    timestamps = timestamps_every(start, start + int(steps * every_ms * 1000), every_ms)[: steps + 1]
+    variants = (("default (fast, online filter on)", {}),
+                ("baseline (fast, no online filter)", {"online_filter_weight": 0.0}))
+    trackers = [(label, SiamEventTracker.from_pretrained("fast", num_threads=threads, **overrides))
+                for label, overrides in variants]
+    print(f"{sequence.path.name}: {len(timestamps) - 1} updates every {every_ms:g} ms (first {WARMUP_UPDATES} "
+          f"not timed), {threads} thread(s), load average {os.getloadavg()[0]:.2f}")
+    timings = {label: [] for label, _ in trackers}
+    for _ in range(rounds):
+        for label, tracker in trackers:
+            timing = timed_updates(tracker, sequence.events(), sequence.init_box, timestamps)
+            timings[label].append(timing)
+            print(timing.row(label, f"({tracker.num_skipped} of {tracker.num_updates} updates skipped)"))
+    for label, runs in timings.items():
+        wall = np.concatenate([t.wall_s for t in runs])
+        cpu = np.concatenate([t.cpu_s for t in runs])
+        fps = len(wall) / wall.sum()
+        # CPU time per update is what other jobs on a shared machine inflate least
+        print(f"  {label}: {fps:.1f} fps over {rounds} run(s), {'meets' if fps >= 30 else 'misses'} the 30 fps "
+              f"bar; CPU {1000 * cpu.mean():.2f} ms/update, {len(cpu) / cpu.sum():.1f} updates per CPU second")
+    print(f"  load average after: {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":
