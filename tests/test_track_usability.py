@@ -335,3 +335,20 @@ def test_the_success_score_says_what_it_is(tmp_path, capsys, stub):
     assert main(["track", str(sequence.path), "--out", str(tmp_path / "b.txt")]) == 0
     line = capsys.readouterr().out
     assert "success score" in line and "OTB success AUC against the ground truth" in line and "0-1" in line
+
+
+def test_live_json_lines_rows_carry_confidence_and_state(tmp_path):
+    from siamevent.live.loop import run_live
+    from siamevent.tracking.render import timestamps_every
+    from test_live import MemorySource, RowCounter
+
+    stream, boxes, _ = moving_square(num_steps=6)
+    times = timestamps_every(stream.t_first, stream.t_last, 20)
+    rows = RowCounter()
+    # batch j is released only once row j - 2 is written, so the loop never falls behind
+    source = MemorySource(stream, [stream.t_first - 1, *times.tolist(), stream.t_last],
+                          release=lambda j: len(rows.records) >= j - 1)
+    run_live(source, StubTracker(), boxes[0], 20, tmp_path / "live.txt", json_lines=rows)
+    assert rows.records[0]["confidence"] == 1.0 and rows.records[0]["state"] == "tracked"
+    assert [(r["state"], r["confidence"]) for r in rows.records[1:4]] == list(STUB_STATES)
+    assert all({"t_us", "box", "latency_ms", "skipped"} <= set(r) for r in rows.records)

@@ -127,7 +127,7 @@ def track_input(
         if int(timestamps[0]) != int(gt_timestamps[0]):
             raise TrackingError(f"{input_path}: the first time ({int(timestamps[0])} us) is not the first GT row's "
                                 f"({int(gt_timestamps[0])} us); pass --init x,y,w,h, the box at that time")
-        init_box = gt_boxes[0]
+        init_box = sequence.init_box if sequence is not None else gt_boxes[0]  # the sequence's checks it
     check_init_box(init_box, stream.width, stream.height)
 
     tracker = tracker if tracker is not None else SiamEventTracker.from_pretrained(config, weights, device)

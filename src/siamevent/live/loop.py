@@ -42,7 +42,7 @@ from siamevent.events.container import EventStream, empty_events
 from siamevent.live.child_reader import ChildReader, EndOfStream
 from siamevent.live.sources import EventSource
 from siamevent.threads import prefer_workqueue_threads
-from siamevent.tracking.base import box_json_fields
+from siamevent.tracking.base import TrackedBox, box_json_fields
 
 #: how long the reader thread sleeps when the source has nothing new
 POLL_S = 0.001
@@ -337,7 +337,7 @@ def run_live(source: EventSource, tracker, init_box, every_ms: float, out, *,
                 stream = buffer.stream()
                 tracker.init(tracker.init_events(stream, t0), init_box, t0)
                 box = tracker.box if hasattr(tracker, "box") else tuple(float(v) for v in init_box)
-                write_row(t0, box, init_due_at, 0)
+                write_row(t0, TrackedBox(box, 1.0, "tracked"), init_due_at, 0)  # as the file path's first row
                 run.first_row_wall = run.last_row_wall
                 done_k = 0
                 trim_buffer(buffer, tracker, t0, step_us)
