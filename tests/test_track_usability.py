@@ -243,6 +243,21 @@ def test_cuda_asked_for_and_absent_is_one_line(recording, tmp_path, capsys, monk
     assert not (tmp_path / "run").exists() and not (tmp_path / "ev").exists()
 
 
+def test_track_passes_the_device_to_the_tracker(recording, tmp_path, capsys, monkeypatch):
+    import torch
+
+    asked = []
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    monkeypatch.setattr(SiamEventTracker, "from_pretrained",
+                        classmethod(lambda cls, config, weights, device, **k: asked.append(device) or StubTracker()))
+    for device in ("auto", "cuda", "cpu"):
+        assert track(recording, tmp_path, "--every-ms", "20", "--device", device) == 0
+    assert asked == ["auto", "cuda", "cpu"]
+    assert track(recording, tmp_path, "--every-ms", "20", "--device", "cuda", "--backend", "onnx") == 1
+    assert "--backend onnx runs on the CPU" in capsys.readouterr().err
+
+
 def test_the_tracker_network_goes_to_the_chosen_device(tmp_path):
     import torch
 

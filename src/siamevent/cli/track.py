@@ -150,7 +150,8 @@ def success_phrase(success: float) -> str:
 
 
 def tracker_device(device: str, backend: str) -> str:
-    """``--device`` for the tracker: onnxruntime runs here on the CPU, so ``cuda`` with it is refused."""
+    """``--device`` for the tracker, checked now (``cuda`` without a GPU fails before the weights load);
+    onnxruntime runs here on the CPU, so ``cuda`` with it is refused."""
     from siamevent.devices import choose_device
     from siamevent.errors import TrackingError
 
@@ -158,4 +159,5 @@ def tracker_device(device: str, backend: str) -> str:
         if device == "cuda":
             raise TrackingError("--backend onnx runs on the CPU here; use --backend torch with --device cuda")
         return "cpu"
-    return str(choose_device(device))
+    choose_device(device)
+    return device
