@@ -169,6 +169,8 @@ def test_render_at_us_and_the_still_checks(recording, tmp_path, capsys):
     assert "a still is written as" in capsys.readouterr().err
     assert main(["render", str(recording["path"]), "--at-s", "-2", "--out", str(tmp_path / "g.png")]) == 1
     assert ">= 0" in capsys.readouterr().err
+    assert main(["render", str(recording["path"]), "--out", str(tmp_path / "g.png")]) == 1
+    assert "pass --at-s T" in capsys.readouterr().err
     assert not (tmp_path / "g.png").exists() and not (tmp_path / "f.mp4").exists()
 
 
@@ -367,3 +369,33 @@ def test_live_json_lines_rows_carry_confidence_and_state(tmp_path):
     assert rows.records[0]["confidence"] == 1.0 and rows.records[0]["state"] == "tracked"
     assert [(r["state"], r["confidence"]) for r in rows.records[1:4]] == list(STUB_STATES)
     assert all({"t_us", "box", "latency_ms", "skipped"} <= set(r) for r in rows.records)
+
+
+def test_render_reads_a_timed_box_file_and_its_times(recording, tmp_path, capsys, stub, monkeypatch):
+    import siamevent.tracking.render as render
+
+    assert track(recording, tmp_path, "--every-ms", "20", "--start-s", "0.02", "--with-times",
+                 "--with-confidence") == 0
+    seen = {}
+    original = render.render_video
+    monkeypatch.setattr(render, "render_video", lambda stream, ts, out, **k: seen.update(ts=ts, boxes=k["boxes"])
+                        or original(stream, ts, out, **k))
+    assert main(["render", str(recording["path"]), "--boxes", str(tmp_path / "b.txt"),
+                 "--out", str(tmp_path / "v.mp4")]) == 0
+    np.testing.assert_array_equal(seen["ts"], recording["t_first"] + 20_000 * np.arange(1, 6))
+    np.testing.assert_allclose(seen["boxes"][1], [41, 30, 20, 20])
+
+
+def test_box_files_round_trip(tmp_path):
+    from siamevent.data.box_files import BoxColumns, read_box_file
+
+    boxes = np.array([[1.25, 2, 3, 4], [np.nan] * 4])
+    for with_times, with_confidence in ((False, False), (True, False), (False, True), (True, True)):
+        path = tmp_path / f"{with_times}{with_confidence}.txt"
+        BoxColumns(with_times, with_confidence).write(path, [5, 9], boxes, [1.0, np.nan])
+        read, times = read_box_file(path)
+        np.testing.assert_allclose(read, boxes)
+        assert (times.tolist() if times is not None else None) == ([5, 9] if with_times else None)
+    (tmp_path / "bad.txt").write_text("# t_us,x,y\n1,2,3\n")
+    with pytest.raises(SiamEventError, match="needs x, y, w and h"):
+        read_box_file(tmp_path / "bad.txt")

@@ -16,6 +16,7 @@ from typing import TextIO
 
 import numpy as np
 
+from siamevent.data.box_files import BoxColumns
 from siamevent.errors import TrackingError
 from siamevent.tracking.base import STATES, TrackedBox, box_json_fields
 from siamevent.tracking.config import tracker_preset
@@ -135,7 +136,7 @@ def track_input(
         result = tracker.track_sequence(sequence, init_box, timestamps)
     else:
         result = tracker.collect(tracker.track(stream, init_box, timestamps), template="events")
-    (box_columns or BoxColumns()).write(out, result)
+    (box_columns or BoxColumns()).write(out, result.timestamps_us, result.boxes, result.confidence)
     if json_lines is not None:
         for t_us, box, confidence, state in zip(result.timestamps_us, result.boxes, result.confidence, result.states):
             json_lines.write(json.dumps({"t_us": int(t_us), **box_json_fields(TrackedBox(box, confidence, state))})
@@ -200,38 +201,6 @@ class TimeSpan:
         if end <= start:
             raise TrackingError(f"the end ({end} us) must come after the start ({start} us)")
         return int(start), int(end)
-
-
-@dataclass(frozen=True)
-class BoxColumns:
-    """The columns of the box file: ``x,y,w,h`` (the default, as before), with ``t_us`` first
-    (``with_times``) and/or ``confidence`` last (``with_confidence``). With either, a ``#`` header
-    names the columns and values have 3 decimals (confidence 4, ``nan`` where there is none)."""
-
-    with_times: bool = False
-    with_confidence: bool = False
-
-    def write(self, path, result) -> None:
-        from siamevent.data.sequence import write_boxes
-        from siamevent.io_utils import atomic_write_text
-
-        if not (self.with_times or self.with_confidence):
-            write_boxes(path, result.boxes)
-            return
-        names = ["t_us"] * self.with_times + ["x", "y", "w", "h"] + ["confidence"] * self.with_confidence
-        lines = ["# " + ",".join(names)]
-        for t_us, box, confidence in zip(result.timestamps_us, result.boxes, result.confidence):
-            values = [_number(v, 3) for v in box]
-            if self.with_times:
-                values.insert(0, str(int(t_us)))
-            if self.with_confidence:
-                values.append(_number(confidence, 4))
-            lines.append(",".join(values))
-        atomic_write_text(path, "\n".join(lines) + "\n")
-
-
-def _number(value: float, decimals: int) -> str:
-    return f"{value:.{decimals}f}" if np.isfinite(value) else "nan"
 
 
 def run_demo(out_dir: str | os.PathLike = "siamevent-demo", *, config: str = "fast",

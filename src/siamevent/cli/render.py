@@ -57,7 +57,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"still: {still['out']} (t = {still['t_us']} us, {still['events']:,} events, "
               f"zoom {still['zoom']}x: axes in sensor pixels)")
         return 0
+    from pathlib import Path
+
     from siamevent.tracking.render import render_input
+    from siamevent.tracking.sensor_view import STILL_SUFFIXES
+
+    if Path(args.out).suffix.lower() in STILL_SUFFIXES:
+        raise SiamEventError(f"--out {args.out}: a still needs its time: pass --at-s T (seconds after the first "
+                             "event) or --at-us T; a video is .mp4 or .gif")
 
     path = render_input(args.input, args.out, boxes_path=args.boxes, gt_path=args.gt,
                         timestamps_path=args.timestamps, every_ms=args.every_ms, fps=args.fps)

@@ -93,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
 
     from siamevent.cli.track_live import is_live_input, reject_live_options, run_live_input
     from siamevent.errors import TrackingError
-    from siamevent.pipelines import BoxColumns, TimeSpan, track_input
+    from siamevent.data.box_files import BoxColumns
+    from siamevent.pipelines import TimeSpan, track_input
     from siamevent.tracking.config import parse_tracker_overrides
     from siamevent.tracking.siamevent_tracker import SiamEventTracker
 

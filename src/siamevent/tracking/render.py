@@ -295,8 +295,9 @@ def render_input(input_path: str | os.PathLike, out_path: str | os.PathLike, *, 
 
     A sequence supplies its ``timestamps.txt`` and (when its timestamps are
     used) its ground truth; an event file gets a frame every ``every_ms``
-    (default 33.333 ms) unless ``timestamps_path`` is given.
+    (default 33.333 ms) unless ``timestamps_path`` is given or ``boxes_path`` has a ``t_us`` column.
     """
+    from siamevent.data.box_files import read_box_file
     from siamevent.data.sequence import Sequence, is_sequence_dir, read_boxes, read_timestamps_us
 
     from siamevent.events.streamed import open_event_source
@@ -306,8 +307,11 @@ def render_input(input_path: str | os.PathLike, out_path: str | os.PathLike, *, 
     sequence = Sequence(input_path) if input_path.is_dir() and is_sequence_dir(input_path) else None
     # frames read their windows from the file (bounded memory), not the whole stream
     stream = sequence.event_source() if sequence is not None else open_event_source(input_path)
+    boxes, box_times = read_box_file(boxes_path) if boxes_path is not None else (None, None)
     if timestamps_path is not None:
         timestamps = read_timestamps_us(timestamps_path)
+    elif box_times is not None and every_ms is None:
+        timestamps = box_times  # a box file written with --with-times says when each box is
     elif sequence is not None and every_ms is None:
         timestamps = sequence.timestamps_us
     elif len(stream):
@@ -317,5 +321,4 @@ def render_input(input_path: str | os.PathLike, out_path: str | os.PathLike, *, 
     gt = read_boxes(gt_path) if gt_path is not None else None
     if gt is None and sequence is not None and np.array_equal(timestamps, sequence.timestamps_us):
         gt = sequence.groundtruth
-    boxes = read_boxes(boxes_path) if boxes_path is not None else None
     return render_video(stream, timestamps, out_path, boxes=boxes, gt=gt, fps=fps)
