@@ -399,3 +399,15 @@ def test_box_files_round_trip(tmp_path):
     (tmp_path / "bad.txt").write_text("# t_us,x,y\n1,2,3\n")
     with pytest.raises(SiamEventError, match="needs x, y, w and h"):
         read_box_file(tmp_path / "bad.txt")
+
+
+def test_a_sequence_started_later_needs_the_box_at_that_time(tmp_path, capsys, stub):
+    from siamevent.data.sequence import Sequence
+
+    stream, boxes, ts = moving_square(num_steps=5)
+    sequence = Sequence.create(tmp_path / "seq", stream, boxes, ts, {"source": "test"})
+    out = str(tmp_path / "b.txt")
+    assert main(["track", str(sequence.path), "--every-ms", "20", "--start-us", "40000", "--out", out]) == 1
+    assert "pass --init x,y,w,h, the box at that time" in capsys.readouterr().err
+    assert main(["track", str(sequence.path), "--every-ms", "20", "--out", out]) == 0  # from the first GT row
+    assert stub.times[0] == ts[0]

@@ -125,7 +125,7 @@ def track_input(
     if select_init is not None:
         init_box = select_init(stream, int(timestamps[0]))
     if init_box is None:
-        if int(timestamps[0]) != int(gt_timestamps[0]):
+        if span.given and int(timestamps[0]) != int(gt_timestamps[0]):
             raise TrackingError(f"{input_path}: the first time ({int(timestamps[0])} us) is not the first GT row's "
                                 f"({int(gt_timestamps[0])} us); pass --init x,y,w,h, the box at that time")
         init_box = sequence.init_box if sequence is not None else gt_boxes[0]  # the sequence's checks it
