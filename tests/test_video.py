@@ -128,3 +128,11 @@ def test_the_caption_says_the_scale(events_file):
     assert frames[0].shape[0] == 96 * 2 + render.CAPTION_HEIGHT
     assert (frames[0][-render.CAPTION_HEIGHT:] != 0).any()
     assert render.video_scale(128, 128) == 4 and render.video_scale(640, 480) == 1
+
+
+def test_a_gif_is_written_under_its_own_name(events_file, tmp_path):
+    import imageio.v2 as imageio
+
+    out = render.render_video(events_file["stream"], events_file["ts"], tmp_path / "v.gif", scale=1)
+    assert out == tmp_path / "v.gif"
+    assert len(imageio.mimread(out)) == len(events_file["ts"])
