@@ -55,7 +55,8 @@ class TorchBranches:
         self._torch = torch
         self.net = net.eval()
         self.has_scale_head = getattr(net, "scale_head", None) is not None
-        self.device = next(net.parameters()).device
+        first = next(iter(net.parameters()), None) if hasattr(net, "parameters") else None
+        self.device = first.device if first is not None else torch.device("cpu")
 
     def _tensor(self, array: np.ndarray):
         return self._torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32)).to(self.device)
