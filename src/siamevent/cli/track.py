@@ -117,13 +117,12 @@ def run(args: argparse.Namespace) -> int:
     reject_live_options(args)
     if args.select and args.init is not None:
         raise TrackingError("give either --init x,y,w,h or --select, not both")
-    select_init = None
-    if args.select:
-        from siamevent.tracking.sensor_view import select_box
+    from functools import partial
 
-        def select_init(stream, t_us):
-            return select_box(stream, t_us, window_us=33_333)
+    from siamevent.tracking.sensor_view import select_box
 
+    # the box is drawn on the events of the 33 ms before the start, as render --at-s shows them
+    select_init = partial(select_box, window_us=33_333) if args.select else None
     summary = track_input(
         args.input, args.out, init_box=args.init, timestamps_path=args.timestamps,
         every_ms=args.every_ms, video=args.video, tracker=make_tracker(), span=span, gt_name=args.gt_name,
