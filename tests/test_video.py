@@ -116,8 +116,8 @@ def test_each_state_is_drawn_its_own_way():
     on = (uncertain_edge == render.UNCERTAIN_BGR).all(axis=1)
     assert on.any() and not on.all(), "an uncertain box is dashed"
     lost = images["lost"]
-    assert tuple(lost[25, 30]) == render.LOST_BGR or (lost[20:30, 25:35] == render.LOST_BGR).all(axis=2).any(), \
-        "a lost box is crossed out"
+    assert tuple(lost[25, 30]) == render.LOST_BGR, "a lost box is crossed out (its diagonals meet at the centre)"
+    assert tuple(lost[10, 30]) == render.LOST_BGR and tuple(images["tracked"][25, 30]) == (0, 0, 0)
     assert not (lost == render.PREDICTION_BGR).all(axis=2).any()
     # the label: pixels above the box in the state's colour
     assert (images["uncertain"][:10] != 0).any() and not (images["tracked"][:9] != 0).any()
