@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from siamevent.devices import DEVICE_CHOICES
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -43,7 +45,7 @@ def register(subparsers) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override any field, e.g. --set model.representation=count2 "
                              "--set train.pairs.edge_init=false (repeatable)")
-    parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None,
+    parser.add_argument("--device", choices=DEVICE_CHOICES, default=None,
                         help="where the network trains: auto (CUDA when a GPU is visible), cpu, or cuda (an error "
                              "without a GPU); default: train.device of the config (auto)")
     parser.add_argument("--amp", action="store_true",

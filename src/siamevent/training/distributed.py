@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import torch
 import torch.distributed as dist
 
+from siamevent.devices import choose_device
+
 
 @dataclass(frozen=True)
 class DistributedContext:
@@ -29,19 +31,12 @@ class DistributedContext:
         return self.world_size > 1
 
 
-def choose_device(preference: str, local_rank: int = 0) -> torch.device:
-    """``auto`` picks CUDA when present; ``cuda`` without a GPU is an explicit error."""
-    from siamevent.devices import choose_device as device_for
-
-    return device_for(preference, local_rank)
-
-
 def init_distributed(device_preference: str = "auto") -> DistributedContext:
     """Join the process group torchrun described in the environment (if any)."""
     world_size = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-    device = choose_device(device_preference, local_rank)
+    device = choose_device(device_preference, local_rank)  # one GPU per local rank
     if world_size > 1 and not dist.is_initialized():
         if device.type == "cuda":
             torch.cuda.set_device(device)
