@@ -35,7 +35,13 @@ import torch
 from torch import nn
 
 from siamevent.errors import CheckpointError, ConfigError, Terminated, TrainingDivergedError, TrainingError
-from siamevent.io_utils import atomic_write_text, missing_folders, remove_what_was_made
+from siamevent.io_utils import (
+    atomic_write_text,
+    exclusive_lock,
+    missing_folders,
+    remove_stale_temporaries,
+    remove_what_was_made,
+)
 from siamevent.models.checkpoint import config_differences, load_weights
 from siamevent.training.checkpoint import read_checkpoint, save_checkpoint
 from siamevent.training.config import ExperimentConfig
@@ -58,6 +64,8 @@ LOG_FILE = "train_log.jsonl"
 RESUME_FILE = "last.pt"
 FINAL_FILE = "model.pt"
 BEST_FILE = "best.pt"
+#: held in --out while a run writes there, so a second run into it fails at once
+LOCK_FILE = ".siamevent-train.lock"
 VAL_CHECKPOINT_DIR = "val"
 #: train-config fields a resumed run may change without breaking exactness
 RESUMABLE_CHANGES = ("epochs", "checkpoint_every_steps", "num_workers", "num_threads", "device",
@@ -412,6 +420,7 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
 
     ``on_step(record)`` is called on every process after each step with that
     step's log record. ``progress`` None shows the tqdm bar only on a TTY.
+    ``out_dir`` is locked for the run: a second run into it fails at once.
     """
     from tqdm import tqdm
 
@@ -427,7 +436,13 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
     if train_cfg.num_threads:
         torch.set_num_threads(train_cfg.num_threads)
     context = init_distributed(train_cfg.device)
+    made_folders = missing_folders(out_dir)
+    lock = contextlib.ExitStack()
     try:
+        if context.is_main:
+            lock.enter_context(exclusive_lock(out_dir / LOCK_FILE, f"--out {out_dir}"))
+            # a killed run's half-written checkpoint (the lock says no writer is alive)
+            remove_stale_temporaries(out_dir)
         torch.manual_seed(derive_seed(train_cfg.seed, 2))
         net = SiamEventNet(config.model).to(context.device)
         _freeze(net, train_cfg.frozen_layers)
@@ -471,7 +486,7 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
                 _load_backbone(net, train_cfg.init_backbone)
             if context.is_main:
                 new_paths = [out_dir / name for name in (LOG_FILE, "config.json") if not (out_dir / name).exists()]
-                new_paths += missing_folders(out_dir)
+                new_paths += made_folders
                 out_dir.mkdir(parents=True, exist_ok=True)
                 (out_dir / LOG_FILE).write_text("")
         try:
@@ -503,6 +518,7 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
         except BaseException:
             # A run that fails before its first step (a missing --val or split, an unreadable
             # teacher) leaves no half-made run directory that a corrected command would trip over.
+            lock.close()  # its file would keep the folder from being removed
             remove_what_was_made(new_paths)
             raise
         total_steps = steps * train_cfg.epochs
@@ -649,4 +665,5 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
             "device": str(context.device),
         }
     finally:
+        lock.close()
         shutdown(context)
