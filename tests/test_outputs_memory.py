@@ -58,3 +58,98 @@ def test_train_recovers_the_lock_of_a_killed_run_and_its_temporaries(tmp_path):
         train(load_experiment_config("fast"), out, resume=True, progress=False)
     assert not stale.exists()
     assert not (out / LOCK_FILE).exists()
+
+
+# ------------------------------------------------ evaluate's streaming speed factor
+@pytest.mark.parametrize("factor", ["-1", "0", "nan", "inf", "-inf"])
+def test_evaluate_refuses_a_speed_factor_that_is_not_positive_and_finite(tmp_path, capsys, factor):
+    code = main(["evaluate", "--dataset", str(tmp_path), "--trackers", "kcf", "--out", str(tmp_path / "out"),
+                 "--streaming", f"--speed-factor={factor}"])
+    assert code == 1
+    assert "--speed-factor) must be a positive finite number" in one_error_line(capsys, "evaluate")
+    assert not (tmp_path / "out" / "results.json").exists()
+
+
+def test_streaming_options_check_their_fields():
+    from siamevent.errors import ConfigError
+    from siamevent.evaluation.streaming import StreamingOptions
+
+    assert StreamingOptions(speed_factor=2).speed_factor == 2
+    with pytest.raises(ConfigError, match="speed factor"):
+        StreamingOptions(speed_factor=float("nan"))
+    with pytest.raises(ConfigError, match="min_step_us"):
+        StreamingOptions(min_step_us=0)
+
+
+# ------------------------------------------------ --weights folders and ONNX exports
+@pytest.fixture(scope="module")
+def small_net():
+    import torch
+
+    from siamevent.models import SiamEventNet
+    from test_tracker import SMALL_MODEL
+
+    torch.manual_seed(0)
+    return SiamEventNet(SMALL_MODEL).eval()
+
+
+def _square_inputs(tmp_path):
+    from siamevent.events.io import write_events
+    from test_tracker import moving_square
+
+    stream, boxes, ts = moving_square(num_steps=8)
+    write_events(stream, tmp_path / "square.h5")
+    (tmp_path / "ts.txt").write_text("".join(f"{t}\n" for t in ts))
+    return stream, boxes, ts
+
+
+def test_track_with_backend_onnx_loads_an_export_onnx_folder(tmp_path, small_net, capsys):
+    from siamevent.data.sequence import read_boxes
+    from siamevent.tracking.config import tracker_preset
+    from siamevent.tracking.onnx_backend import export_onnx
+    from siamevent.tracking.siamevent_tracker import SiamEventTracker
+    from test_tracker import SMALL_MODEL
+
+    stream, boxes, ts = _square_inputs(tmp_path)
+    export_onnx(small_net, SMALL_MODEL, tmp_path / "onnx")
+    x, y, w, h = boxes[0]
+    assert main(["track", str(tmp_path / "square.h5"), "--init", f"{x},{y},{w},{h}", "--timestamps",
+                 str(tmp_path / "ts.txt"), "--out", str(tmp_path / "boxes.txt"), "--backend", "onnx",
+                 "--weights", str(tmp_path / "onnx"), "--threads", "1"]) == 0
+    expected = [row[1] for row in SiamEventTracker(small_net, SMALL_MODEL, tracker_preset("fast"))
+                .track(stream, boxes[0], ts)]
+    got = read_boxes(tmp_path / "boxes.txt")
+    assert len(got) == len(ts)
+    assert not np.allclose(expected[-1], expected[0])  # the target moved, so the network ran
+    np.testing.assert_allclose(got, expected, atol=0.05)
+
+
+def test_weights_that_name_a_folder_say_so(tmp_path, small_net, capsys):
+    from siamevent.tracking.onnx_backend import export_onnx
+    from test_tracker import SMALL_MODEL
+
+    _, boxes, _ = _square_inputs(tmp_path)
+    export_onnx(small_net, SMALL_MODEL, tmp_path / "onnx")
+    (tmp_path / "run").mkdir()
+    common = ["track", str(tmp_path / "square.h5"), "--init", "40,30,20,20", "--every-ms", "20",
+              "--out", str(tmp_path / "boxes.txt"), "--threads", "1"]
+    assert main([*common, "--weights", str(tmp_path / "run")]) == 1
+    line = one_error_line(capsys, "track")
+    assert "is a folder, not a checkpoint file" in line and "not found" not in line
+    assert main([*common, "--weights", str(tmp_path / "onnx")]) == 1
+    line = one_error_line(capsys, "track")
+    assert "export-onnx" in line and "--backend onnx" in line
+    assert main([*common, "--weights", str(tmp_path / "run"), "--backend", "onnx"]) == 1
+    assert "model_config.json: missing" in one_error_line(capsys, "track")
+
+
+def test_an_onnx_export_of_a_learned_embedding_is_refused(tmp_path):
+    from siamevent.errors import CheckpointError
+    from siamevent.models import SiamEventNet
+    from siamevent.models.config import ModelConfig
+    from siamevent.tracking.onnx_backend import export_onnx, load_export
+
+    config = ModelConfig(representation="est", exemplar_size=87, instance_size=127, width_mult=0.25)
+    export_onnx(SiamEventNet(config).eval(), config, tmp_path / "onnx")
+    with pytest.raises(CheckpointError, match="'est' embedding has learned weights"):
+        load_export(tmp_path / "onnx")

@@ -119,13 +119,14 @@ def run(args: argparse.Namespace) -> int:
             options[name] = {"weights": args.siamfc_weights}
     sequences = [s.strip() for s in args.sequences.split(",") if s.strip()] if args.sequences else None
     shard = Shard.parse(args.shard) if args.shard else None
+    streaming = StreamingOptions(speed_factor=args.speed_factor)  # checked with or without --streaming
 
     def report_failure(tracker: str, message: str) -> None:
         print(f"siamevent evaluate: {tracker} failed: {message}", file=sys.stderr)
 
     result = run_experiment(
         args.dataset, names, args.out, workers=args.workers, sequences=sequences,
-        streaming=StreamingOptions(speed_factor=args.speed_factor) if args.streaming else None,
+        streaming=streaming if args.streaming else None,
         tracker_options=options, first_row=first_row_rule(args), protocol=protocol, shard=shard, export=args.export,
         progress=sys.stderr.isatty(), on_failure=report_failure, overwrite=args.overwrite,
         format=args.format, split=args.split, polygon_rule=args.polygon_rule,

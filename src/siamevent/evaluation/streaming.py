@@ -21,12 +21,13 @@ figures are noisy, so compare trackers from the same run.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from siamevent.errors import TrackingError
+from siamevent.errors import ConfigError, TrackingError
 from siamevent.tracking.base import EventTracker, FrameTracker, TrackResult
 
 
@@ -34,6 +35,15 @@ from siamevent.tracking.base import EventTracker, FrameTracker, TrackResult
 class StreamingOptions:
     speed_factor: float = 1.0
     min_step_us: int = 1000
+
+    def __post_init__(self):
+        # a zero, negative or NaN factor would run the stream clock backwards or not at all
+        if not (isinstance(self.speed_factor, (int, float)) and math.isfinite(self.speed_factor)
+                and self.speed_factor > 0):
+            raise ConfigError(f"the streaming speed factor (--speed-factor) must be a positive finite number, "
+                              f"got {self.speed_factor!r}")
+        if isinstance(self.min_step_us, bool) or not isinstance(self.min_step_us, int) or self.min_step_us < 1:
+            raise ConfigError(f"StreamingOptions.min_step_us must be a positive integer, got {self.min_step_us!r}")
 
 
 def boxes_at_times(available_us: np.ndarray, boxes: np.ndarray, query_us: np.ndarray) -> np.ndarray:

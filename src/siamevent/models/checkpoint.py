@@ -41,6 +41,12 @@ def read_payload(path: str | os.PathLike, map_location: str | torch.device = "cp
     """The raw checkpoint dict, validated for format, version and checksum, its ``config``
     still the stored JSON string; raises CheckpointError."""
     path = Path(path)
+    if path.is_dir():
+        if (path / "search.onnx").is_file():
+            raise CheckpointError(f"{path}: a folder of ONNX graphs written by `siamevent export-onnx`, not a "
+                                  "checkpoint; track with it through --backend onnx (API: backend='onnx')")
+        raise CheckpointError(f"{path}: is a folder, not a checkpoint file; pass the .pt file in it "
+                              "(a training run writes model.pt, best.pt and last.pt)")
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint file not found")
     with open(path, "rb") as handle:

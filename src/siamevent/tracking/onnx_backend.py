@@ -118,6 +118,34 @@ def export_pretrained(config: str = "fast", weights: str | os.PathLike | None = 
     return export_onnx(net, model_config, out_dir)
 
 
+def load_export(path: str | os.PathLike, num_threads: int = 0):
+    """``(network, ModelConfig, OnnxBranches)`` of a folder :func:`export_onnx` wrote.
+
+    The graphs run the backbone and heads; the network, built from ``model_config.json``,
+    serves only for the event embedding, which stays outside the graphs. So an embedding
+    with learned weights (EST's kernel) cannot come from the folder and is refused.
+    """
+    from siamevent.errors import ConfigError
+    from siamevent.models import SiamEventNet
+    from siamevent.models.config import ModelConfig
+
+    path = Path(path)
+    config_path = path / MODEL_CONFIG_FILE
+    if not config_path.is_file():
+        raise CheckpointError(f"{config_path}: missing; write it with `siamevent export-onnx --out {path}`")
+    try:
+        model_config = ModelConfig.from_dict(json.loads(config_path.read_text()), where=str(config_path))
+    except (ValueError, TypeError, ConfigError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        raise CheckpointError(f"{config_path}: not a model config export-onnx wrote ({exc})") from exc
+    net = SiamEventNet(model_config).eval()
+    if net.representation is not None and any(True for _ in net.representation.parameters()):
+        raise CheckpointError(
+            f"{path}: the {model_config.representation!r} embedding has learned weights, which the ONNX graphs "
+            "do not hold; track with the checkpoint instead (--weights MODEL.pt --backend onnx)"
+        )
+    return net, model_config, OnnxBranches.from_dir(path, num_threads)
+
+
 def _session(model: bytes | Path, num_threads: int):
     import onnxruntime as ort
 

@@ -110,13 +110,19 @@ class SiamEventTracker(EventTracker):
 
         ``weights`` defaults to the checkpoint shipped in ``siamevent/weights/<config>/``; a
         list of checkpoints makes an ensemble (:meth:`ensemble`);
-        ``overrides`` are :class:`TrackerConfig` fields (e.g. ``backend="onnx"``).
+        ``overrides`` are :class:`TrackerConfig` fields (e.g. ``backend="onnx"``); with
+        ``backend="onnx"``, ``weights`` may also be a folder ``siamevent export-onnx`` wrote.
         """
         from siamevent.tracking.pretrained import load_pretrained
 
         tracker_config = tracker_preset(config, **overrides)
         if isinstance(weights, (list, tuple)):
             return cls.ensemble(weights, tracker_config)
+        if tracker_config.backend == "onnx" and weights is not None and os.path.isdir(weights):
+            from siamevent.tracking.onnx_backend import load_export
+
+            net, model_config, branches = load_export(weights, tracker_config.num_threads)
+            return cls(net, model_config, tracker_config, branches=branches)
         net, model_config = load_pretrained(config, weights)
         return cls(net, model_config, tracker_config)
 
