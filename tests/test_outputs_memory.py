@@ -153,3 +153,20 @@ def test_an_onnx_export_of_a_learned_embedding_is_refused(tmp_path):
     export_onnx(SiamEventNet(config).eval(), config, tmp_path / "onnx")
     with pytest.raises(CheckpointError, match="'est' embedding has learned weights"):
         load_export(tmp_path / "onnx")
+
+
+# ------------------------------------------------ truncated EVT 2.0
+@pytest.mark.parametrize("cut", [1, 2, 3])
+def test_an_evt2_file_cut_inside_a_word_warns_on_every_path(shared_data, tmp_path, capsys, cut):
+    from siamevent.events.formats.common import TruncatedFileWarning
+    from siamevent.events.io import iter_event_chunks, read_events
+
+    data = (shared_data / "events" / "evt2" / "expelliarmus_evt2_sample.raw").read_bytes()
+    path = tmp_path / "cut.raw"
+    path.write_bytes(data[: len(data) // 2 - cut])  # half the file is on a word boundary
+    with pytest.warns(TruncatedFileWarning, match=f"cut.raw: {4 - cut} trailing bytes"):
+        whole = read_events(path)
+    with pytest.warns(TruncatedFileWarning, match="cut.raw"):
+        assert sum(len(chunk) for chunk in iter_event_chunks(path, 100_000)) == len(whole)
+    assert main(["info", str(path)]) == 0
+    assert "trailing bytes do not form a full 4-byte word" in capsys.readouterr().err
