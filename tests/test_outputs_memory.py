@@ -170,3 +170,46 @@ def test_an_evt2_file_cut_inside_a_word_warns_on_every_path(shared_data, tmp_pat
         assert sum(len(chunk) for chunk in iter_event_chunks(path, 100_000)) == len(whole)
     assert main(["info", str(path)]) == 0
     assert "trailing bytes do not form a full 4-byte word" in capsys.readouterr().err
+
+
+# ------------------------------------------------ --timestamps outside the recording
+def _far_recording(tmp_path, suffix=".h5"):
+    """Events whose clock starts at 1.6e15 us (a Unix-epoch camera clock), one second long."""
+    from siamevent.events.container import EventStream
+    from siamevent.events.io import write_events
+
+    rng = np.random.default_rng(0)
+    n = 3000
+    t = 1_600_000_000_000_000 + np.sort(rng.integers(0, 1_000_000, n))
+    path = tmp_path / f"far{suffix}"
+    write_events(EventStream.from_arrays(rng.integers(0, 64, n), rng.integers(0, 48, n), t,
+                                         rng.integers(0, 2, n), 64, 48), path)
+    return path, int(t[0]), int(t[-1])
+
+
+@pytest.mark.parametrize("suffix", [".h5", ".txt"])
+@pytest.mark.parametrize("where", ["from zero", "1000 s before", "1000 s after"])
+def test_timestamps_that_all_miss_the_recording_are_refused(tmp_path, capsys, suffix, where):
+    path, first, last = _far_recording(tmp_path, suffix)
+    rows = {"from zero": [-5, 10_000, 20_000],
+            "1000 s before": [first - 10**9 + k * 10_000 for k in range(3)],
+            "1000 s after": [last + 10**9 + k * 10_000 for k in range(3)]}[where]
+    (tmp_path / "ts.txt").write_text("".join(f"{t}\n" for t in rows))
+    assert main(["track", str(path), "--init", "10,10,20,20", "--timestamps", str(tmp_path / "ts.txt"),
+                 "--out", str(tmp_path / "b.txt"), "--threads", "1"]) == 1
+    line = one_error_line(capsys, "track")
+    assert "all lie outside the recording" in line and f"spans {first} to {last} us" in line
+    assert not (tmp_path / "b.txt").exists()
+
+
+def test_timestamps_partly_outside_the_recording_warn_and_track(tmp_path):
+    path, first, last = _far_recording(tmp_path)
+    rows = [first + 100, first + 400_000, last + 1, last + 10**9, last + 2 * 10**9]
+    (tmp_path / "ts.txt").write_text("".join(f"{t}\n" for t in rows))
+    from siamevent.data.sequence import TimestampsOutsideWarning
+
+    # last + 1 still sees the events after first + 400 ms; the two after it see none
+    with pytest.warns(TimestampsOutsideWarning, match="2 of them lie outside the recording"):
+        assert main(["track", str(path), "--init", "10,10,20,20", "--timestamps", str(tmp_path / "ts.txt"),
+                     "--out", str(tmp_path / "b.txt"), "--threads", "1"]) == 0
+    assert len((tmp_path / "b.txt").read_text().splitlines()) == len(rows)

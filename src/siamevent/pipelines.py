@@ -45,6 +45,7 @@ def track_input(
     timestamps are the sequence's GT rows, ``"success"`` (got10k success score).
     """
     from siamevent.data.sequence import SEQUENCE_FILES, Sequence, is_sequence_dir, read_timestamps_us, write_boxes
+    from siamevent.data.sequence import check_timestamps_in_recording
     from siamevent.tracking.render import timestamps_every
 
     from siamevent.events.streamed import open_event_source
@@ -80,6 +81,8 @@ def track_input(
         check_init_box(init_box, stream.width, stream.height)
     if timestamps_path is not None:
         timestamps = read_timestamps_us(timestamps_path)
+        check_timestamps_in_recording(timestamps, stream.t_first if len(stream) else None,
+                                      stream.t_last if len(stream) else None, timestamps_path, input_path)
     elif every_ms is not None:
         if sequence is not None:
             start = int(sequence.timestamps_us[0])

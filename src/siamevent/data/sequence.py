@@ -20,6 +20,7 @@ import json
 import os
 import shutil
 import tempfile
+import warnings
 from collections.abc import Iterator
 from functools import cached_property
 from pathlib import Path
@@ -107,6 +108,33 @@ def read_timestamps_us(path: str | os.PathLike) -> np.ndarray:
             f"{path}:{line_numbers[bad]}: timestamps must increase ({ts[bad - 1]} -> {ts[bad]} us)"
         )
     return ts
+
+
+class TimestampsOutsideWarning(UserWarning):
+    """Some timestamps given for a recording lie before its first event or after its last."""
+
+
+def check_timestamps_in_recording(timestamps_us, t_first: int | None, t_last: int | None,
+                                  timestamps_path, recording) -> None:
+    """Refuse timestamps whose windows all miss the recording's events ``[t_first, t_last]`` (every
+    box would be the init box), and warn when some do; ``t_first`` None is a recording with no events.
+
+    Row ``k``'s window is ``(t_{k-1}, t_k]``: it misses the events when it ends before the first
+    or starts at or after the last. An init time before the first event is not counted: the
+    template then waits for the first window that shows the target.
+    """
+    ts = np.asarray(timestamps_us, dtype=np.int64)
+    given = f"{timestamps_path}: its {len(ts)} timestamp(s) ({ts[0]} to {ts[-1]} us)"
+    if t_first is None:
+        raise SequenceError(f"{given} cannot be tracked: {recording} holds no events")
+    span = f"{recording} spans {t_first} to {t_last} us"
+    misses = np.concatenate([[ts[0] > t_last], (ts[1:] < t_first) | (ts[:-1] >= t_last)])
+    if misses[1:].all() if len(ts) > 1 else (ts[0] < t_first or misses[0]):
+        raise SequenceError(f"{given} all lie outside the recording ({span}); times are in the events' "
+                            "own clock, in us: shift them into its span")
+    if misses.any():
+        warnings.warn(f"{given}: {int(misses.sum())} of them lie outside the recording ({span}); no events "
+                      "reach them, so the box holds still over them", TimestampsOutsideWarning, stacklevel=2)
 
 
 def _read_text(path: Path) -> str:
