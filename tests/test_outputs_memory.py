@@ -213,3 +213,55 @@ def test_timestamps_partly_outside_the_recording_warn_and_track(tmp_path):
         assert main(["track", str(path), "--init", "10,10,20,20", "--timestamps", str(tmp_path / "ts.txt"),
                      "--out", str(tmp_path / "b.txt"), "--threads", "1"]) == 0
     assert len((tmp_path / "b.txt").read_text().splitlines()) == len(rows)
+
+
+# ------------------------------------------------ convert to .npz in bounded memory
+def _uniform_events(n, seed=0):
+    from siamevent.events.container import EventStream
+
+    rng = np.random.default_rng(seed)
+    return EventStream.from_arrays(rng.integers(0, 640, n), rng.integers(0, 480, n),
+                                   np.sort(rng.integers(0, 10**7, n)), rng.integers(0, 2, n), 640, 480)
+
+
+def test_convert_to_npz_streams_in_bounded_memory_and_writes_what_write_events_writes(tmp_path):
+    import tracemalloc
+    import zipfile
+
+    from siamevent.events.io import convert_events, write_events
+
+    stream = _uniform_events(600_000)
+    write_events(stream, tmp_path / "source.h5")
+    write_events(stream, tmp_path / "whole.npz")
+    convert_events(tmp_path / "source.h5", tmp_path / "warm.npz", chunk_size=20_000)  # imports, caches
+    tracemalloc.start()
+    try:
+        convert_events(tmp_path / "source.h5", tmp_path / "streamed.npz", chunk_size=20_000)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 0.4 * stream.events.nbytes, (peak, stream.events.nbytes)  # the whole-file path holds it all
+    with np.load(tmp_path / "whole.npz") as whole, np.load(tmp_path / "streamed.npz") as streamed:
+        assert streamed.files == whole.files
+        for name in whole.files:
+            assert streamed[name].dtype == whole[name].dtype
+            np.testing.assert_array_equal(streamed[name], whole[name])
+    with zipfile.ZipFile(tmp_path / "whole.npz") as a, zipfile.ZipFile(tmp_path / "streamed.npz") as b:
+        assert all(a.read(name) == b.read(name) for name in a.namelist())  # the same .npy bytes
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["source.h5", "streamed.npz", "warm.npz", "whole.npz"]
+
+
+def test_convert_to_npz_that_fails_midway_leaves_nothing(tmp_path):
+    from siamevent.errors import EventValidationError
+    from siamevent.events.container import TONIC_DTYPE
+    from siamevent.events.io import convert_events
+
+    stream = _uniform_events(5000)
+    records = np.zeros(len(stream), TONIC_DTYPE)
+    for name in ("x", "y", "t", "p"):
+        records[name] = getattr(stream, name)
+    records["t"][4000:] -= 10**7  # time runs backwards between two chunks
+    np.save(tmp_path / "bad.npy", records)
+    with pytest.raises(EventValidationError, match="decreases between chunks"):
+        convert_events(tmp_path / "bad.npy", tmp_path / "out.npz", chunk_size=500)
+    assert [p.name for p in tmp_path.iterdir()] == ["bad.npy"]  # no archive, no spilled columns

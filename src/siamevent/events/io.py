@@ -76,6 +76,13 @@ WRITERS = {
     ".csv": f"{_F}.text:write_text",
 }
 
+#: writers that take chunks: ``writer(path, width, height)`` yields ``append(stream)``
+CHUNK_WRITERS = {
+    ".h5": "siamevent.events.hdf5:hdf5_event_writer",
+    ".hdf5": "siamevent.events.hdf5:hdf5_event_writer",
+    ".npz": f"{_F}.numpy_io:npz_event_writer",
+}
+
 
 def resolve_event_file(path: str | os.PathLike) -> Path:
     """The event file a path names: the file itself, or ``events.h5`` of a sequence directory."""
@@ -263,7 +270,8 @@ def convert_events(
 ) -> dict:
     """Convert an event file to ``.h5``/``.hdf5``/``.npz``/``.txt``/``.csv``, keeping every event.
 
-    HDF5 output (without ``sort``) is written chunk by chunk in bounded memory.
+    HDF5 and ``.npz`` output (without ``sort``) is written chunk by chunk in bounded memory
+    (``.npz`` spills its columns to a temporary folder beside ``destination`` first).
     Returns the summary of the events written.
     """
     read_kw = {"columns": columns, "width": width, "height": height, "t_unit": t_unit}
@@ -273,12 +281,12 @@ def convert_events(
             destination, f"cannot write extension {suffix or '(none)'!r}; writable: {', '.join(sorted(WRITERS))}"
         )
     summary = _Summary()
-    chunks = iter_event_chunks(source, chunk_size, **read_kw) if suffix in (".h5", ".hdf5") and not sort else None
+    chunks = iter_event_chunks(source, chunk_size, **read_kw) if suffix in CHUNK_WRITERS and not sort else None
     first = next(chunks, None) if chunks is not None else None
     if first is not None:
-        from siamevent.events.hdf5 import hdf5_event_writer
-
-        with hdf5_event_writer(destination, first.width, first.height) as append, _progress("converting") as bar:
+        module, _, function = CHUNK_WRITERS[suffix].partition(":")
+        writer = getattr(importlib.import_module(module), function)
+        with writer(destination, first.width, first.height) as append, _progress("converting") as bar:
             for chunk in itertools.chain([first], chunks):
                 append(chunk)
                 summary.add(chunk)

@@ -17,14 +17,16 @@ their maxima, as the whole-file read does.
 
 from __future__ import annotations
 
+import tempfile
 import zipfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
+from pathlib import Path
 
 import numpy as np
 
 from siamevent.errors import EventFormatError, SiamEventError
-from siamevent.events.container import EventStream
+from siamevent.events.container import EVENT_DTYPE, EventStream
 from siamevent.events.formats.common import (
     complete_sensor_size,
     require_magic,
@@ -118,6 +120,49 @@ def write_npz(stream: EventStream, path) -> None:
                 width=np.int64(stream.width),
                 height=np.int64(stream.height),
             )
+
+
+#: bytes copied at a time from a spilled column into its archive member
+_COPY_BYTES = 1 << 18
+
+
+@contextmanager
+def npz_event_writer(path, width: int, height: int) -> Iterator[Callable[[EventStream], None]]:
+    """Yield ``append(stream)``: the archive :func:`write_npz` writes, built in bounded memory.
+
+    A zip member is written whole before the next, and the archive stores each column as
+    its own member, so the appended chunks first go to one raw file per column in a
+    temporary folder beside ``path`` (disk: 13 bytes per event); each column is then
+    deflated into its ``.npy`` member, header first. The archive appears at ``path`` only
+    once the block ends without error.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    dtypes = {name: EVENT_DTYPE[name] for name in FIELDS}
+    count = 0
+    with tempfile.TemporaryDirectory(prefix=f".{path.name}.", dir=path.parent) as spill, ExitStack() as columns:
+        raw = {name: columns.enter_context(open(Path(spill) / name, "wb")) for name in FIELDS}
+
+        def append(stream: EventStream) -> None:
+            nonlocal count
+            for name in FIELDS:
+                np.ascontiguousarray(stream.events[name], dtype=dtypes[name]).tofile(raw[name])
+            count += len(stream)
+
+        yield append
+        columns.close()
+        with atomic_path(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED, allowZip64=True) as archive:
+            for name in FIELDS:
+                with archive.open(f"{name}.npy", "w", force_zip64=True) as member, \
+                        open(Path(spill) / name, "rb") as column:
+                    np.lib.format.write_array_header_1_0(member, {
+                        "descr": np.lib.format.dtype_to_descr(dtypes[name]), "fortran_order": False,
+                        "shape": (count,)})
+                    while block := column.read(_COPY_BYTES):
+                        member.write(block)
+            for name, value in (("width", width), ("height", height)):
+                with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, np.asarray(np.int64(value)), allow_pickle=False)
 
 
 # ------------------------------------------------------------------ chunked reading
