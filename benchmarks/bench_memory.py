@@ -1,18 +1,30 @@
 """Peak memory of ``siamevent track`` on a large event file: does it stay bounded?
 
-Writes a generated file (HDF5, or with ``--format npy`` a tonic-style structured ``.npy``) of ``--events`` events (10^8 by default: uniform noise on a
-640x480 sensor at ``--rate`` events/s, plus a bright square moving through it) chunk by
-chunk into a temporary folder, runs
+Writes a generated file (HDF5, or with ``--format npy`` a tonic-style structured ``.npy``) of
+``--events`` events (10^8 by default: uniform noise on a 640x480 sensor at ``--rate`` events/s,
+plus a bright square moving through it) chunk by chunk into ``--cache`` (default: a
+``siamevent-bench-memory`` folder in the system temp folder), where later runs with the same
+``--events``, ``--rate`` and ``--format`` reuse it. It then runs
 
     siamevent track FILE --init X,Y,W,H --timestamps TS.txt --out BOXES.txt --threads 1
 
-in a subprocess for the first ``--track-seconds`` of it, and prints the subprocess's
-peak resident memory (``getrusage(RUSAGE_CHILDREN).ru_maxrss``, measured in a wrapper
-process that runs only that one command). ``--compare-whole-read`` also measures a
-subprocess that only calls ``read_events(FILE)``, what tracking used to do first.
-The file is deleted at the end.
+in a subprocess and prints the subprocess's peak resident memory
+(``getrusage(RUSAGE_CHILDREN).ru_maxrss``, measured in a wrapper process that runs only that
+one command):
 
-    python benchmarks/bench_memory.py                 # 10^8 events, ~1.3 GB of events
+* by default for boxes ``--every-ms`` apart over the first ``--track-seconds`` of the file;
+* with ``--gap-s S`` for boxes S seconds apart over the whole file, and then, in the same run,
+  the default command as the baseline (what one short step needs), with the ratio of the two.
+  ``--compare-whole-window`` adds the same boxes tracked with
+  ``--tracker-set max_search_density=0``: without a density cap every event of each gap reaches
+  the search, so that run holds each whole gap, as every configuration did before windows were
+  read by their tail.
+
+``--compare-whole-read`` also measures a subprocess that only calls ``read_events(FILE)``, what
+tracking used to do first. ``--clean`` deletes the cached file at the end.
+
+    python benchmarks/bench_memory.py                 # 10^8 events, 199 boxes over 2 s
+    python benchmarks/bench_memory.py --rate 5e6 --gap-s 10 --compare-whole-window
     python benchmarks/bench_memory.py --events 2e7 --compare-whole-read
     python benchmarks/bench_memory.py --format npy --compare-whole-read
 """
@@ -103,39 +115,79 @@ def peak_rss_bytes(command: list[str]) -> tuple[int, float]:
     return int(kib) * 1024, float(seconds)
 
 
+def cached_recording(folder: Path, num_events: int, rate_hz: float, suffix: str) -> Path:
+    """The generated file for these settings in ``folder``, written (atomically) only if absent."""
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"large-{num_events:.3g}ev-{rate_hz:.3g}hz.{suffix}"
+    if path.exists():
+        print(f"reusing {path} ({path.stat().st_size / 2**30:.2f} GiB)")
+        return path
+    partial = path.with_name(f".{path.name}.partial{path.suffix}")
+    start = time.perf_counter()
+    duration = write_recording(partial, num_events, rate_hz)
+    partial.replace(path)
+    print(f"wrote {num_events:,} events ({duration:.1f} s of recording, "
+          f"{path.stat().st_size / 2**30:.2f} GiB) in {time.perf_counter() - start:.1f} s: {path}")
+    return path
+
+
+def track_peak(path: Path, folder: Path, label: str, times: np.ndarray, extra=()) -> int:
+    """Run ``siamevent track`` on ``path`` at ``times``; print and return its peak RSS."""
+    (folder / "ts.txt").write_text("".join(f"{t}\n" for t in times))
+    init = f"{100 - SQUARE // 2 - 4},{HEIGHT // 2 - SQUARE // 2 - 4},{SQUARE + 8},{SQUARE + 8}"
+    track = [sys.executable, "-m", "siamevent.cli", "track", str(path), "--init", init,
+             "--timestamps", str(folder / "ts.txt"), "--out", str(folder / "boxes.txt"), "--threads", "1", *extra]
+    print("command:", " ".join(["siamevent", *track[3:]]))
+    peak, seconds = peak_rss_bytes(track)
+    print(f"siamevent track, {label}: peak RSS {peak / 2**20:,.0f} MiB ({seconds:.1f} s)")
+    return peak
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--events", type=float, default=1e8, help="events in the file (default 1e8)")
     parser.add_argument("--rate", type=float, default=1e6, help="events per second (default 1e6)")
     parser.add_argument("--track-seconds", type=float, default=2.0, help="span tracked from the start (default 2)")
     parser.add_argument("--every-ms", type=float, default=10.0, help="box interval (default 10 ms)")
+    parser.add_argument("--gap-s", type=float, default=None,
+                        help="boxes this many seconds apart over the whole file, against the default as baseline")
+    parser.add_argument("--compare-whole-window", action="store_true",
+                        help="with --gap-s: also track the same boxes without a density cap (each whole gap)")
     parser.add_argument("--compare-whole-read", action="store_true", help="also measure read_events(FILE)")
     parser.add_argument("--format", choices=("h5", "npy"), default="h5", help="file format (default h5)")
-    parser.add_argument("--tmp", default=None, help="folder for the file (default: the system temp folder)")
+    parser.add_argument("--cache", default=None,
+                        help="folder for the generated file, reused by later runs "
+                             "(default: siamevent-bench-memory in the system temp folder)")
+    parser.add_argument("--clean", action="store_true", help="delete the generated file at the end")
     args = parser.parse_args()
 
-    folder = Path(tempfile.mkdtemp(prefix="siamevent-bench-memory-", dir=args.tmp))
+    cache = Path(args.cache) if args.cache else Path(tempfile.gettempdir()) / "siamevent-bench-memory"
+    path = cached_recording(cache, int(args.events), args.rate, args.format)
+    folder = Path(tempfile.mkdtemp(prefix="siamevent-bench-memory-run-"))
     try:
-        path = folder / f"large.{args.format}"
-        start = time.perf_counter()
-        duration = write_recording(path, int(args.events), args.rate)
-        print(f"wrote {int(args.events):,} events ({duration:.1f} s of recording, "
-              f"{path.stat().st_size / 2**30:.2f} GiB) in {time.perf_counter() - start:.1f} s")
-        times = np.arange(20_000, int(args.track_seconds * 1e6) + 1, int(args.every_ms * 1000))
-        (folder / "ts.txt").write_text("".join(f"{t}\n" for t in times))
-        init = f"{100 - SQUARE // 2 - 4},{HEIGHT // 2 - SQUARE // 2 - 4},{SQUARE + 8},{SQUARE + 8}"
-        track = [sys.executable, "-m", "siamevent.cli", "track", str(path), "--init", init,
-                 "--timestamps", str(folder / "ts.txt"), "--out", str(folder / "boxes.txt"), "--threads", "1"]
-        print("command:", " ".join(["siamevent", *track[3:]]))
-        peak, seconds = peak_rss_bytes(track)
-        print(f"siamevent track, {len(times)} boxes over the first {args.track_seconds:g} s: "
-              f"peak RSS {peak / 2**20:,.0f} MiB ({seconds:.1f} s)")
+        short = np.arange(20_000, int(args.track_seconds * 1e6) + 1, int(args.every_ms * 1000))
+        short_label = f"{len(short)} boxes {args.every_ms:g} ms apart over the first {args.track_seconds:g} s"
+        if args.gap_s is None:
+            track_peak(path, folder, short_label, short)
+        else:
+            duration_us = int(args.events / args.rate * 1e6)
+            gaps = np.arange(20_000, duration_us + int(args.gap_s * 1e6), int(args.gap_s * 1e6))  # to the end
+            gap_label = f"{len(gaps)} boxes {args.gap_s:g} s apart over {duration_us / 1e6:g} s"
+            peak = track_peak(path, folder, gap_label, gaps)
+            baseline = track_peak(path, folder, f"baseline, {short_label}", short)
+            print(f"ratio, boxes {args.gap_s:g} s apart / baseline: {peak / baseline:.2f}")
+            if args.compare_whole_window:
+                whole = track_peak(path, folder, f"{gap_label}, no density cap (each whole gap)", gaps,
+                                   ("--tracker-set", "max_search_density=0"))
+                print(f"ratio, boxes {args.gap_s:g} s apart / the same without a density cap: {peak / whole:.2f}")
         if args.compare_whole_read:
             read = [sys.executable, "-c", f"from siamevent.events.io import read_events; read_events({str(path)!r})"]
             peak_read, seconds_read = peak_rss_bytes(read)
             print(f"read_events of the whole file: peak RSS {peak_read / 2**20:,.0f} MiB ({seconds_read:.1f} s)")
     finally:
         shutil.rmtree(folder, ignore_errors=True)
+        if args.clean:
+            path.unlink(missing_ok=True)
 
 
 if __name__ == "__main__":

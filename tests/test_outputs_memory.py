@@ -265,3 +265,92 @@ def test_convert_to_npz_that_fails_midway_leaves_nothing(tmp_path):
     with pytest.raises(EventValidationError, match="decreases between chunks"):
         convert_events(tmp_path / "bad.npy", tmp_path / "out.npz", chunk_size=500)
     assert [p.name for p in tmp_path.iterdir()] == ["bad.npy"]  # no archive, no spilled columns
+
+
+# ------------------------------------------------ long gaps between boxes: windows read by their tail
+def _noisy_recording(n=1_200_000, duration_us=12_000_000, seed=1):
+    """Uniform noise on a 640x480 sensor with a square's outline moving right through it
+    (10^5 events/s: a gap of seconds holds far more events than the tracker's 300 ms reach)."""
+    from siamevent.events.container import EventStream
+
+    rng = np.random.default_rng(seed)
+    t = np.sort(rng.integers(0, duration_us, n))
+    x, y = rng.integers(0, 640, n), rng.integers(0, 480, n)
+    on = rng.random(n) < 0.3
+    cx = 100 + t[on] * 2e-5
+    along = rng.uniform(-20, 20, on.sum())
+    side = rng.integers(0, 4, on.sum())
+    x[on] = np.clip(np.rint(np.where(side < 2, cx + np.where(side == 0, -20, 20), cx + along)), 0, 639)
+    y[on] = np.clip(np.rint(np.where(side < 2, 240 + along, 240 + np.where(side == 2, -20, 20))), 0, 479)
+    return EventStream.from_arrays(x, y, t, rng.integers(0, 2, n), 640, 480)
+
+
+@pytest.fixture(scope="module")
+def noisy_files(tmp_path_factory):
+    from siamevent.events.container import TONIC_DTYPE
+    from siamevent.events.io import write_events
+
+    folder = tmp_path_factory.mktemp("noisy")
+    stream = _noisy_recording()
+    write_events(stream, folder / "noisy.h5")
+    records = np.zeros(len(stream), TONIC_DTYPE)
+    for name in ("x", "y", "t", "p"):
+        records[name] = getattr(stream, name)
+    np.save(folder / "noisy.npy", records)
+    return stream, folder
+
+
+@pytest.fixture(scope="module")
+def fast_tracker():
+    from siamevent.tracking.siamevent_tracker import SiamEventTracker
+
+    return SiamEventTracker.from_pretrained("fast", num_threads=1)
+
+
+INIT = (76.0, 216.0, 48.0, 48.0)
+
+
+@pytest.mark.parametrize("suffix", [".h5", ".npy"])
+@pytest.mark.parametrize("gap_us", [100_000, 1_000_000, 5_900_000])
+def test_windows_read_by_their_tail_give_the_boxes_of_whole_windows(noisy_files, fast_tracker, monkeypatch,
+                                                                    suffix, gap_us):
+    from siamevent.events import streamed
+
+    stream, folder = noisy_files
+    monkeypatch.setattr(streamed, "TAIL_BLOCK_EVENTS", 20_000)  # many blocks per gap
+    times = np.arange(20_000, min(12_000_000, 20 * gap_us), gap_us)  # a 100 ms gap reaches back 300 ms
+    whole = [row[1] for row in fast_tracker.track(stream, INIT, times)]
+    source = streamed.open_event_source(folder / f"noisy{suffix}", history_us=fast_tracker.config.reach_us,
+                                        chunk_size=15_000) if suffix == ".npy" else \
+        streamed.open_event_source(folder / f"noisy{suffix}")
+    tailed = [row[1] for row in fast_tracker.track(source, INIT, times)]
+    assert fast_tracker.num_skipped < fast_tracker.num_updates  # the network ran
+    np.testing.assert_array_equal(np.array(tailed), np.array(whole))
+
+
+@pytest.mark.parametrize("suffix", [".h5", ".npy"])
+def test_boxes_far_apart_hold_a_bounded_tail_not_the_gap(noisy_files, fast_tracker, monkeypatch, suffix):
+    import tracemalloc
+
+    from siamevent.events import streamed
+
+    _, folder = noisy_files
+    monkeypatch.setattr(streamed, "TAIL_BLOCK_EVENTS", 20_000)
+    times = [20_000, 6_000_000, 11_990_000]  # two gaps of about 600,000 events
+    gap_bytes = 600_000 * streamed.EVENT_DTYPE.itemsize
+
+    def peak_while_tracking() -> int:
+        source = streamed.open_event_source(folder / f"noisy{suffix}", history_us=fast_tracker.config.reach_us,
+                                            **({"chunk_size": 20_000} if suffix == ".npy" else {}))
+        tracemalloc.start()
+        try:
+            rows = list(fast_tracker.track(source, INIT, times))
+            return tracemalloc.get_traced_memory()[1], rows
+        finally:
+            tracemalloc.stop()
+
+    peak_while_tracking()  # compiles and caches first
+    peak, rows = peak_while_tracking()
+    assert len(rows) == 3 and fast_tracker.num_skipped == 0
+    # holding a gap takes its events' gap_bytes, and reading them validated copies of about 5x that
+    assert peak < gap_bytes, (peak, gap_bytes)

@@ -17,6 +17,12 @@ the events each answer needs:
 Every window is an ordinary ``EventStream`` holding exactly the events, in the same
 order, that the same request on ``read_events(path)`` returns, so a tracker gives the
 same boxes either way.
+
+A window that may be long (boxes seconds apart) can be asked for by its tail instead:
+``slice_time_tail(t0, t1, deciding_start)`` reads ``(t0, t1]`` from its end, or forward
+keeping a bounded tail, and stops once ``deciding_start`` says the latest events decide
+what the caller computes (the tracker's density cap and edge detector look only at the
+latest events), so memory follows the tail, not the gap between two boxes.
 """
 
 from __future__ import annotations
@@ -31,6 +37,8 @@ from siamevent.events.container import EVENT_DTYPE, EventStream
 
 #: events per chunk for formats read forward (about 14 MB per decoded chunk)
 STREAM_CHUNK_EVENTS = 1_000_000
+#: events of a window's tail read before asking whether they decide it (about 13 MB)
+TAIL_BLOCK_EVENTS = 1_000_000
 
 
 class _IndexedEvents:
@@ -72,6 +80,27 @@ class _EventSource:
     def slice_time_right_closed(self, t0: int, t1: int) -> EventStream:
         """Events with ``t0 < t <= t1``: the tracker's update window."""
         return self._stream(self.read_indices(self.search_time(t0, "right"), self.search_time(t1, "right")))
+
+    def slice_time_tail(self, t0: int, t1: int, deciding_start) -> tuple[EventStream, int]:
+        """The latest events of ``(t0, t1]`` that decide what the caller computes, and a time ``t_from``
+        such that they hold every event of the window with ``t > t_from`` (``t0`` when whole).
+
+        ``deciding_start(x, y)`` takes the coordinates of a time-ordered suffix of the window and
+        returns the index from which on they decide (None: an earlier event may matter). Blocks
+        of :data:`TAIL_BLOCK_EVENTS` are read from the end, doubling, until it decides or the window
+        is whole.
+        """
+        lo, hi = self.search_time(t0, "right"), self.search_time(t1, "right")
+        block = TAIL_BLOCK_EVENTS
+        while True:
+            start = max(lo, hi - block)
+            events = self.read_indices(start, hi)
+            cut = deciding_start(events["x"], events["y"]) if start > lo else None
+            if cut is not None:
+                return self._stream(events[cut:]), int(events["t"][cut])
+            if start == lo:
+                return self._stream(events), int(t0)
+            block *= 2
 
 
 class HDF5EventSource(_EventSource):
@@ -216,6 +245,39 @@ class ChunkedEventSource(_EventSource):
         window = self._buffer[start - self._offset: max(stop - self._offset, start - self._offset)].copy()
         self._drop_before(self._kept_from(start))
         return window
+
+    def slice_time_tail(self, t0: int, t1: int, deciding_start) -> tuple[EventStream, int]:
+        """As :meth:`_EventSource.slice_time_tail`, reading forward: whenever more than
+        :data:`TAIL_BLOCK_EVENTS` of the window are buffered and their latest events decide it,
+        the events before those (and before ``history_us`` ahead of ``t1``) are dropped."""
+        lo = window_start = self.search_time(t0, "right")
+        while not self._exhausted and not (len(self._buffer) and int(self._buffer["t"][-1]) > t1):
+            chunk = self._next_chunk()
+            if chunk is None:
+                break
+            self._buffer = np.concatenate([self._buffer, chunk.events])
+            if self._offset + len(self._buffer) - lo > TAIL_BLOCK_EVENTS:
+                lo = self._drop_undecisive(lo, t1, deciding_start)
+        events = self.read_indices(lo, self.search_time(t1, "right"))
+        cut = deciding_start(events["x"], events["y"]) if len(events) else None
+        if lo == window_start and not cut:
+            return self._stream(events), int(t0)
+        cut = cut or 0  # events were dropped only once the kept ones decided, and more cannot undecide
+        return self._stream(events[cut:]), int(events["t"][cut])
+
+    def _drop_undecisive(self, lo: int, t1: int, deciding_start) -> int:
+        """Forget the buffered window events from ``lo`` on that the latest ones make needless;
+        returns the window's new first index."""
+        window = self._buffer[lo - self._offset:]
+        window = window[: int(np.searchsorted(window["t"], t1, "right"))]
+        cut = deciding_start(window["x"], window["y"])
+        if cut is None:
+            return lo
+        # a later request reaches back at most history_us before its start, which is after t1
+        history = self._offset + int(np.searchsorted(self._buffer["t"], t1 - self.history_us, "right"))
+        keep = max(lo, min(lo + cut, history))
+        self._drop_before(keep)
+        return keep
 
     def _kept_from(self, start: int) -> int:
         """The first global index to keep after a request from ``start``: ``history_us`` before it."""

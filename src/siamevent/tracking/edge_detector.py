@@ -42,10 +42,14 @@ class EdgeDetector:
 
     def is_static(self, events: EventStream, center, target_size) -> bool:
         """True when the update must be skipped (``N_e <= T``)."""
+        return self.deciding_start(events.x, events.y, center, target_size) is None
+
+    def deciding_start(self, x: np.ndarray, y: np.ndarray, center, target_size) -> int | None:
+        """The index from which the time-ordered events already hold more than ``T`` in the region
+        (so the update is not skipped, whatever came before), or None when they do not."""
         w, h = target_size
         rw, rh = target_region_size(w, h)
         threshold = edge_threshold(w, h, self.ratio)
         # scanned from the window's end, stopping one event past the threshold
-        found, _, _ = latest_in_region(events.x, events.y, center[0], center[1], rw, rh,
-                                       int(np.floor(threshold)) + 1)
-        return found <= threshold
+        found, index, _ = latest_in_region(x, y, center[0], center[1], rw, rh, int(np.floor(threshold)) + 1)
+        return index if found > threshold else None

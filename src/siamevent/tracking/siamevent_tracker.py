@@ -45,6 +45,7 @@ from siamevent.crops import crop_region_events, resample, sampling_grid
 from siamevent.errors import TrackingError
 from siamevent.events import EventStream
 from siamevent.geometry import check_box, density_cut, region_floor_log, search_region_size, target_region_size
+from siamevent.geometry import density_limit, latest_in_region
 from siamevent.motion import compensate_motion
 from siamevent.tracking.base import EventTracker, TrackedBox, TrackResult, check_timestamps
 from siamevent.tracking.config import TrackerConfig, tracker_preset
@@ -152,10 +153,10 @@ class SiamEventTracker(EventTracker):
     def window(self, stream: EventStream, t_prev: int, t_now: int) -> EventStream:
         cfg = self.config
         if cfg.window_mode == "since_last":
-            events = stream.slice_time_right_closed(t_prev, t_now)
+            events, start = self._since_last(stream, t_prev, t_now)
             if not cfg.reach_us:
                 return events
-            reach_from, start = t_now - cfg.reach_us, t_prev
+            reach_from = t_now - cfg.reach_us
             if reach_from < t_prev and self._center is not None and self._under_cap(events):
                 # Only now take the longer window: a dense window needs nothing before t_prev.
                 events, start = self._reach_back(stream, reach_from, t_prev, t_now, events), reach_from
@@ -166,6 +167,36 @@ class SiamEventTracker(EventTracker):
         end = stream.search_time(t_now, "right")
         start = max(end - cfg.window_event_count, 0)
         return EventStream(stream.events[start:end], stream.width, stream.height)
+
+    def _since_last(self, stream, t_prev: int, t_now: int) -> tuple[EventStream, int]:
+        """The events of ``(t_prev, t_now]`` this update needs, and the time after which they are all there.
+
+        With a density cap, only the window's latest events reach the search, and the edge
+        detector stops counting once the threshold is passed; a reader that can give a window
+        by its tail (``slice_time_tail``, a file read by :mod:`siamevent.events.streamed`) then
+        reads only those, so boxes seconds apart need no more memory than boxes milliseconds apart.
+        """
+        tail = getattr(stream, "slice_time_tail", None)
+        if tail is None or self.config.max_search_density <= 0 or self._center is None \
+                or self.deferred_template == "none":
+            return stream.slice_time_right_closed(t_prev, t_now), t_prev
+        return tail(t_prev, t_now, self._deciding_start)
+
+    def _deciding_start(self, x: np.ndarray, y: np.ndarray) -> int | None:
+        """The index from which the window's latest events decide this update as the whole window
+        would: they fill the density cap of the largest search region (so nothing earlier is
+        embedded) and pass the edge detector's threshold; None when they do not."""
+        search = self._largest_search(self._search_region())
+        limit = density_limit(*search, self.config.max_search_density)
+        found, start, _ = latest_in_region(x, y, *self._center, *search, limit + 1)
+        if found <= limit:
+            return None
+        if self.edge_detector is not None:
+            edge_start = self.edge_detector.deciding_start(x, y, self._center, self._size)
+            if edge_start is None:
+                return None
+            start = min(start, edge_start)
+        return start
 
     def _reach_back(self, stream, reach_from: int, t_prev: int, t_now: int, interval: EventStream) -> EventStream:
         """The events of ``(reach_from, t_now]``: from the previous window of the same stream where it
