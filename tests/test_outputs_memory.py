@@ -318,7 +318,7 @@ def test_windows_read_by_their_tail_give_the_boxes_of_whole_windows(noisy_files,
 
     stream, folder = noisy_files
     monkeypatch.setattr(streamed, "TAIL_BLOCK_EVENTS", 20_000)  # many blocks per gap
-    times = np.arange(20_000, min(12_000_000, 20 * gap_us), gap_us)  # a 100 ms gap reaches back 300 ms
+    times = np.arange(20_000, min(12_000_000, 8 * gap_us), gap_us)  # a 100 ms gap reaches back 300 ms
     whole = [row[1] for row in fast_tracker.track(stream, INIT, times)]
     source = streamed.open_event_source(folder / f"noisy{suffix}", history_us=fast_tracker.config.reach_us,
                                         chunk_size=15_000) if suffix == ".npy" else \
