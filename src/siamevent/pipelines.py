@@ -61,7 +61,8 @@ def track_input(
     when the timestamps are the ground truth's, ``"success"`` (got10k success score).
     """
     from siamevent.data.rpg import RPG_EVENTS_FILE, RPG_SENSOR_SIZE, is_rpg_recording, rpg_object_groundtruth
-    from siamevent.data.sequence import SEQUENCE_FILES, Sequence, is_sequence_dir, read_timestamps_us
+    from siamevent.data.sequence import SEQUENCE_FILES, Sequence, check_timestamps_in_recording, is_sequence_dir
+    from siamevent.data.sequence import read_timestamps_us
     from siamevent.events.streamed import open_event_source
     from siamevent.geometry import check_init_box
     from siamevent.io_utils import check_output_file
@@ -111,6 +112,8 @@ def track_input(
 
     if timestamps_path is not None:
         timestamps = read_timestamps_us(timestamps_path)
+        check_timestamps_in_recording(timestamps, stream.t_first if len(stream) else None,
+                                      stream.t_last if len(stream) else None, timestamps_path, input_path)
     elif every_ms is not None:
         if not len(stream):
             raise TrackingError(f"{input_path}: holds no events, so --every-ms has no time span")
