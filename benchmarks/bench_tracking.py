@@ -129,7 +129,7 @@ def track_bar(sequence_dir: str, steps: int, every_ms: float, rounds: int, threa
     import numpy as np
 
     from siamevent.data.sequence import Sequence
-    from siamevent.tracking.render import timestamps_every
+    from siamevent.times import timestamps_every
 
     sequence = Sequence(sequence_dir, stream_events=True)
     start = int(sequence.timestamps_us[0])

@@ -26,7 +26,7 @@ from siamevent.events.container import EventStream
 from siamevent.events.formats.common import EmptyEventFileWarning, TruncatedFileWarning, native_output
 from siamevent.events.io import iter_event_chunks, read_events, write_events
 from siamevent.io_utils import LockHeldError, check_output_file, exclusive_lock
-from siamevent.tracking.render import MAX_EVERY_MS_TIMESTAMPS, timestamps_every
+from siamevent.times import MAX_EVERY_MS_TIMESTAMPS, timestamps_every
 
 from test_simulate_cli import otb_folder  # noqa: F401 - fixture
 

@@ -30,7 +30,7 @@ from siamevent.live.loop import UpdateClock, box_line, run_live
 from siamevent.live.replay import PACKET_S
 from siamevent.live.sources import EventSource, LiveInput, is_live_input, parse_live_input
 from siamevent.models import SiamEventNet
-from siamevent.tracking.render import timestamps_every
+from siamevent.times import timestamps_every
 from siamevent.training.checkpoint import save_checkpoint
 from siamevent.training.config import ExperimentConfig
 from processes import wait_until_ended

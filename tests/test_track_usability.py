@@ -356,7 +356,7 @@ def test_the_success_score_says_what_it_is(tmp_path, capsys, stub):
 
 def test_live_json_lines_rows_carry_confidence_and_state(tmp_path):
     from siamevent.live.loop import run_live
-    from siamevent.tracking.render import timestamps_every
+    from siamevent.times import timestamps_every
     from test_live import MemorySource, RowCounter
 
     stream, boxes, _ = moving_square(num_steps=6)

@@ -66,7 +66,8 @@ def track_input(
     from siamevent.events.streamed import open_event_source
     from siamevent.geometry import check_init_box
     from siamevent.io_utils import check_output_file
-    from siamevent.tracking.render import check_video_path, timestamps_every
+    from siamevent.times import timestamps_every
+    from siamevent.tracking.render import check_video_path
 
     input_path = Path(input_path)
     span = span or TimeSpan()

@@ -2,7 +2,7 @@
 
 Schedule. Update ``k`` falls at ``T_k = t_first + k * N`` on the stream's own clock,
 ``t_first`` being the first event received: the same times as ``siamevent track FILE
---every-ms N`` (:func:`siamevent.tracking.render.timestamps_every`). ``T_0`` is the
+--every-ms N`` (:func:`siamevent.times.timestamps_every`). ``T_0`` is the
 init. An update is *due* once an event later than ``T_k`` has arrived (then the
 window ``(T_{k-1}, T_k]`` is complete), or when the stream ends with ``T_k`` at or
 before its last event, which is how the file run ends too.

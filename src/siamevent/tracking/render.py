@@ -26,6 +26,7 @@ import numpy as np
 from siamevent.errors import SiamEventError
 from siamevent.events import EventStream
 from siamevent.io_utils import OutputPathError, atomic_path, check_output_file, is_stream_target
+from siamevent.times import timestamps_every
 
 BACKGROUND_BGR = (30, 30, 30)
 ON_BGR = (255, 140, 0)
@@ -132,32 +133,6 @@ def _dashed_rectangle(image: np.ndarray, x0: int, y0: int, x1: int, y1: int, col
             cv2.line(image, p, q, colour, 2)
 
 
-#: most timestamps --every-ms may ask for (80 MB of int64): more is a mistyped interval, not a plan
-MAX_EVERY_MS_TIMESTAMPS = 10_000_000
-
-
-def timestamps_every(start_us: int, end_us: int, every_ms: float) -> np.ndarray:
-    """``start, start + N ms, ...`` up to ``end_us`` (inclusive), as int64 us."""
-    try:
-        every_ms = float(every_ms)
-    except (TypeError, ValueError):
-        raise SiamEventError(f"--every-ms must be a number of milliseconds, got {every_ms!r}") from None
-    if not np.isfinite(every_ms) or every_ms <= 0:
-        raise SiamEventError(f"--every-ms must be a positive, finite number of milliseconds, got {every_ms}")
-    span_us = int(end_us) - int(start_us)
-    if every_ms * 1000 > max(span_us, 0) + 1:
-        # one box at the start: an interval longer than the whole recording
-        return np.array([int(start_us)], dtype=np.int64)
-    step = int(round(every_ms * 1000))
-    if step <= 0:
-        raise SiamEventError(f"--every-ms {every_ms} rounds to 0 us; the finest interval is 0.001 ms (1 us)")
-    count = span_us // step + 1
-    if count > MAX_EVERY_MS_TIMESTAMPS:
-        raise SiamEventError(
-            f"--every-ms {every_ms} asks for {count:,} timestamps over {span_us / 1e6:.3f} s; "
-            f"the limit is {MAX_EVERY_MS_TIMESTAMPS:,}: give a larger --every-ms"
-        )
-    return np.arange(int(start_us), int(end_us) + 1, step, dtype=np.int64)
 
 
 def _check_rows(boxes, count: int, name: str):
