@@ -13,7 +13,7 @@ import numpy as np
 
 from siamevent.baselines.opencv_trackers import OpenCVImageTracker, create_opencv_tracker
 from siamevent.events import EventStream
-from siamevent.tracking.base import EventTracker
+from siamevent.tracking.base import EventTracker, TrackedBox
 
 
 def render_event_frame(events: EventStream, max_count: int = 4) -> np.ndarray:
@@ -51,5 +51,5 @@ class EventFrameTracker(EventTracker):
     def init(self, events: EventStream, box, t_us: int) -> None:
         self._core.init(render_event_frame(events, self.max_count), box)
 
-    def update(self, events: EventStream, t_us: int) -> tuple[float, float, float, float]:
+    def update(self, events: EventStream, t_us: int) -> TrackedBox:
         return self._core.update(render_event_frame(events, self.max_count))

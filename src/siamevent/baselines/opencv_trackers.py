@@ -11,7 +11,7 @@ import numpy as np
 
 from siamevent.errors import TrackingError
 from siamevent.geometry import check_box, clamp_box
-from siamevent.tracking.base import FrameTracker
+from siamevent.tracking.base import FrameTracker, TrackedBox
 
 OPENCV_ALGORITHMS = ("csrt", "kcf")
 
@@ -56,13 +56,16 @@ class OpenCVImageTracker:
         self._tracker.init(image, integer_rect(box, width, height))
         self.box = check_box(box)
 
-    def update(self, image: np.ndarray) -> tuple[float, float, float, float]:
+    def update(self, image: np.ndarray) -> TrackedBox:
+        """The new box, or the last one reported ``lost`` when OpenCV says it lost the target
+        (OpenCV gives no confidence: NaN)."""
         if self._tracker is None:
             raise TrackingError(f"{self.algorithm}: update() called before init()")
         ok, rect = self._tracker.update(image)
-        if ok and rect[2] > 0 and rect[3] > 0:
+        found = bool(ok) and rect[2] > 0 and rect[3] > 0
+        if found:
             self.box = tuple(float(v) for v in rect)
-        return self.box
+        return TrackedBox(self.box, float("nan"), "tracked" if found else "lost")
 
 
 class OpenCVFrameTracker(FrameTracker):
@@ -78,5 +81,5 @@ class OpenCVFrameTracker(FrameTracker):
     def init_frame(self, image: np.ndarray, box) -> None:
         self._core.init(image, box)
 
-    def update_frame(self, image: np.ndarray) -> tuple[float, float, float, float]:
+    def update_frame(self, image: np.ndarray) -> TrackedBox:
         return self._core.update(image)

@@ -20,7 +20,8 @@ import numpy as np
 from siamevent.crops import crop_image
 from siamevent.errors import TrackingError
 from siamevent.geometry import check_box, region_floor_log, search_region_size, target_region_size
-from siamevent.tracking.base import FrameTracker
+from siamevent.tracking.base import FrameTracker, TrackedBox
+from siamevent.tracking.confidence import located_confidence, reported_box
 
 SIAMFC_WEIGHTS_NAME = "siamfc"
 
@@ -75,7 +76,7 @@ class SiamFCFrameTracker(FrameTracker):
         x, y, w, h = check_box(box)
         self._state = (x + w / 2, y + h / 2, w, h)
 
-    def update_frame(self, image: np.ndarray) -> tuple[float, float, float, float]:
+    def update_frame(self, image: np.ndarray) -> TrackedBox:
         cx, cy, w, h = self._state
         sw, sh = search_region_size(w, h, self.exemplar_size, self.instance_size, self._min_side)
         search = np.stack([
@@ -87,4 +88,5 @@ class SiamFCFrameTracker(FrameTracker):
                                        search_floor_log=region_floor_log(w, h, self._min_side))
         (cx, cy), (w, h) = location.center, location.target_size
         self._state = (cx, cy, w, h)
-        return cx - w / 2, cy - h / 2, w, h
+        confidence = located_confidence(location.peak_score, location.sidelobe_ratio, self.config.confidence_measure)
+        return reported_box((cx - w / 2, cy - h / 2, w, h), confidence, (width, height), self.config)

@@ -201,15 +201,17 @@ class FrameTracker(Tracker):
             start = time.perf_counter()
             if k == 0:
                 self.init_frame(image, box)
-                out = tuple(float(v) for v in box)
+                out = TrackedBox(box, 1.0, "tracked")
             else:
-                out = self.update_frame(image)
+                out = as_tracked_box(self.update_frame(image))
             compute.append(time.perf_counter() - start)
             boxes.append(out)
         return TrackResult(
-            boxes=np.array(boxes, dtype=np.float64),
+            boxes=np.array([tuple(b) for b in boxes], dtype=np.float64).reshape(-1, 4),
             timestamps_us=sequence.timestamps_us[first_row: first_row + len(boxes)].copy(),
             compute_s=np.array(compute, dtype=np.float64),
+            confidence=np.array([b.confidence for b in boxes], dtype=np.float64),
+            states=np.array([b.state for b in boxes], dtype=object),
         )
 
     def _first_row(self, sequence, timestamps_us) -> int:

@@ -97,6 +97,18 @@ class TrackerConfig(StrictConfig):
     backend: Literal["torch", "onnx"] = "torch"
     #: smallest width/height (pixels) the tracked box may shrink to
     min_target_size: float = 2.0
+    #: what each located update's confidence (:mod:`siamevent.tracking.confidence`) is read from:
+    #: "peak" squashes the winning response peak (a logit) with the logistic function; "sidelobe"
+    #: squashes how far that peak stands out of the rest of its map (peak to sidelobe ratio)
+    confidence_measure: Literal["peak", "sidelobe"] = "peak"
+    #: a box whose confidence is below this is reported "uncertain" (chosen on `val`, docs/tracking.md,
+    #: "Confidence and state")
+    uncertain_below: float = 0.5
+    #: a box whose confidence is below this is reported "lost"; at most ``uncertain_below``
+    lost_below: float = 0.25
+    #: an update that does not search (too few events in the target region, or a held peak) keeps the
+    #: box, and its confidence halves for each this many microseconds since the last located update
+    confidence_half_life_us: int = 500_000
     #: threads for torch / onnxruntime; 0 keeps the library default (all cores). On a
     #: machine shared with other busy processes use 1: a parallel region waits for
     #: its slowest thread, and descheduled threads made the fast network's torch
@@ -156,6 +168,11 @@ class TrackerConfig(StrictConfig):
             raise ConfigError(
                 f"TrackerConfig.min_target_size must be positive, got {self.min_target_size}"
             )
+        if not 0.0 <= self.lost_below <= self.uncertain_below <= 1.0:
+            raise ConfigError(f"TrackerConfig needs 0 <= lost_below <= uncertain_below <= 1, got lost_below="
+                              f"{self.lost_below}, uncertain_below={self.uncertain_below}")
+        if self.confidence_half_life_us <= 0:
+            raise ConfigError(f"TrackerConfig.confidence_half_life_us must be positive, got {self.confidence_half_life_us}")
         if self.num_threads < 0:
             raise ConfigError(f"TrackerConfig.num_threads must be >= 0, got {self.num_threads}")
 

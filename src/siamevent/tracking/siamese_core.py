@@ -103,6 +103,9 @@ class Location:
     #: the highest raw (upsampled, unnormalised) response of the winning scale
     peak_score: float
     scale_index: int
+    #: the winning scale's raw response map, peak to sidelobe: (peak - mean) / std of the cells
+    #: outside the peak's 5 x 5 neighbourhood (:func:`peak_to_sidelobe`)
+    sidelobe_ratio: float = float("nan")
 
 
 class SiameseLocator:
@@ -281,7 +284,8 @@ class SiameseLocator:
             cx, cy, w, h = clamp_state(cx, cy, w, h, sensor_size, cfg.min_target_size)
         else:
             w, h = max(w, cfg.min_target_size), max(h, cfg.min_target_size)
-        return Location((float(cx), float(cy)), (float(w), float(h)), peak_score, scale_index)
+        return Location((float(cx), float(cy)), (float(w), float(h)), peak_score, scale_index,
+                        peak_to_sidelobe(raw[scale_index]))
 
     def _with_filter(self, response: np.ndarray, features: np.ndarray, response_size: int,
                      upsampled_side: int) -> np.ndarray:
@@ -290,6 +294,18 @@ class SiameseLocator:
         filtered = cv2.resize(self.online_filter.response(features, response_size),
                               (upsampled_side, upsampled_side), interpolation=cv2.INTER_CUBIC)
         return (1.0 - weight) * _unit_range(response) + weight * _unit_range(filtered)
+
+
+def peak_to_sidelobe(response: np.ndarray, exclude: int = 2) -> float:
+    """(peak - mean) / std of a response map's cells outside the ``(2 exclude + 1)``-square around its
+    peak (Bolme et al.'s MOSSE measure): how far the peak stands out of the rest of the map."""
+    row, col = np.unravel_index(int(np.argmax(response)), response.shape)
+    side = np.ones(response.shape, dtype=bool)
+    side[max(row - exclude, 0): row + exclude + 1, max(col - exclude, 0): col + exclude + 1] = False
+    rest = response[side]
+    if rest.size < 2:
+        return float("nan")
+    return float((response[row, col] - rest.mean()) / (rest.std() + 1e-6))
 
 
 def _unit_range(values: np.ndarray) -> np.ndarray:

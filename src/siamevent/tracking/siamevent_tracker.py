@@ -47,6 +47,7 @@ from siamevent.events import EventStream
 from siamevent.geometry import check_box, density_cut, region_floor_log, search_region_size, target_region_size
 from siamevent.motion import compensate_motion
 from siamevent.tracking.base import EventTracker, TrackedBox, TrackResult, check_timestamps
+from siamevent.tracking.confidence import decayed, located_confidence, reported_box
 from siamevent.tracking.config import TrackerConfig, tracker_preset
 from siamevent.tracking.edge_detector import EdgeDetector
 from siamevent.tracking.siamese_core import SiameseLocator, clamp_state
@@ -96,6 +97,8 @@ class SiamEventTracker(EventTracker):
         self._sensor = None
         self._t_last = None
         self._last_window = None  # (stream, t_from, t_to, events) of the last since_last window, for the reach
+        self._confidence = 1.0  # of the last located update (the init box: 1)
+        self._t_located = None
         #: None (template built at init), "none" (waiting for a window that shows the target)
         #: or "first_window" (built from that window)
         self.deferred_template: str | None = None
@@ -235,6 +238,7 @@ class SiamEventTracker(EventTracker):
                 "pass width/height when reading the events"
             )
         cx, cy, w, h = self._move_to((x, y, w, h), t_us)
+        self._confidence, self._t_located = 1.0, int(t_us)
         self.deferred_template = None
         self._last_window = None
         self.num_updates = 0
@@ -274,7 +278,14 @@ class SiamEventTracker(EventTracker):
             raise TrackingError("place() before init(): call init(events, box, t_us) first")
         self._move_to(check_box(box, "place box"), t_us)
 
-    def update(self, events: EventStream, t_us: int) -> tuple[float, float, float, float]:
+    def tracked_box(self, confidence: float | None = None) -> TrackedBox:
+        """The current box with ``confidence`` (default: the last located update's, decayed to now)
+        and the state they give (:mod:`siamevent.tracking.confidence`)."""
+        if confidence is None:
+            confidence = decayed(self._confidence, self._t_last - self._t_located, self.config.confidence_half_life_us)
+        return reported_box(self.box, confidence, self._sensor, self.config)
+
+    def update(self, events: EventStream, t_us: int) -> TrackedBox:
         if self._t_last is None:
             raise TrackingError("update() before init(): call init(events, box, t_us) first")
         t_us = int(t_us)
@@ -293,7 +304,7 @@ class SiamEventTracker(EventTracker):
             self.edge_detector is not None and self.edge_detector.is_static(events, self._center, self._size)
         ):
             self.num_skipped += 1
-            return self.box
+            return self.tracked_box()
         search_size = self._search_region()
         if reached is not events:
             events, t0 = reached, min(t0, t_us - self.config.reach_us)
@@ -301,16 +312,18 @@ class SiamEventTracker(EventTracker):
         tensors = self.search_tensors(events, search_size, t0, t_us)
         location = self.locator.locate(tensors, self._center, self._size, search_size, self._sensor,
                                        search_floor_log=self._floor_log(*self._size))
+        confidence = located_confidence(location.peak_score, location.sidelobe_ratio, self.config.confidence_measure)
         if self.config.min_peak_logit is not None and location.peak_score < self.config.min_peak_logit:
             self.num_held += 1
-            return self.box
+            return self.tracked_box(min(confidence, self.tracked_box().confidence))
+        self._confidence, self._t_located = confidence, t_us
         self._center, self._size = location.center, location.target_size
         # A frames template's branch takes image crops, and an update has only events: it stays.
         if self.config.template_update_rate > 0 and not self.frames_template:
             template = self.embed_regions(events, self._center, [self._target_region(*self._size)],
                                           self.exemplar_size, t0, t_us)
             self.locator.blend_template(template, self.config.template_update_rate)
-        return self.box
+        return self.tracked_box()
 
     def _own_window(self, events: EventStream, t0: int) -> EventStream:
         """The events of ``(t0, t_now]`` of a window that reaches back further (``search_reach_us``)."""
@@ -318,7 +331,7 @@ class SiamEventTracker(EventTracker):
             return events
         return EventStream(events.events[events.search_time(t0, "right"):], events.width, events.height)
 
-    def _take_template(self, events: EventStream, t0: int, t_us: int) -> tuple[float, float, float, float]:
+    def _take_template(self, events: EventStream, t0: int, t_us: int) -> TrackedBox:
         """The deferred template: from this window's events around the init box, once they show it.
 
         The box stays where it was (this window is the template); until a window holds enough
@@ -326,12 +339,13 @@ class SiamEventTracker(EventTracker):
         """
         if self._too_few_for_a_template(events):
             self.num_skipped += 1
-            return self.box
+            return self.tracked_box()
         template = self.embed_regions(events, self._center, [self._target_region(*self._size)], self.exemplar_size,
                                       t0, t_us)
         self.locator.set_template(template, self._floor_log(*self._size))
         self.deferred_template = "first_window"
-        return self.box
+        self._confidence, self._t_located = 1.0, t_us
+        return self.tracked_box()
 
     def cap_search_density(self, events: EventStream, search_size, t0: int) -> tuple[EventStream, int]:
         """The window's latest events, cut so the largest search region holds at most
@@ -398,7 +412,7 @@ class SiamEventTracker(EventTracker):
         ts = check_timestamps(list(timestamps_us))
         start = time.perf_counter()
         self.init(self.init_events(stream, int(ts[0])), init_box, int(ts[0]))
-        yield int(ts[0]), TrackedBox(self.box, 1.0, "tracked"), time.perf_counter() - start
+        yield int(ts[0]), self.tracked_box(1.0), time.perf_counter() - start
         yield from self.follow(stream, ts)
 
     def init_sequence(self, sequence, stream: EventStream, box, t_us: int) -> str:
@@ -456,7 +470,7 @@ class SiamEventTracker(EventTracker):
         stream = sequence.events()
         start = time.perf_counter()
         template = self.init_sequence(sequence, stream, box, int(ts[0]))
-        first = (int(ts[0]), TrackedBox(self.box, 1.0, "tracked"), time.perf_counter() - start)
+        first = (int(ts[0]), self.tracked_box(1.0), time.perf_counter() - start)
         return self.collect(itertools.chain([first], self.follow(stream, ts)), template=template)
 
     def collect(self, rows, **info) -> TrackResult:
