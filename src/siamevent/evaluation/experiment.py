@@ -4,6 +4,7 @@ Outputs under ``out_dir``::
 
     <tracker>/<sequence>.txt          x,y,w,h per GT row (got10k result file)
     <tracker>/<sequence>_time.txt     seconds of compute per GT row
+    <tracker>/<sequence>_state.txt    the tracker's confidence,state per GT row
     <tracker>/<sequence>_start<R>.txt, _start<R>_time.txt   TRE (``protocol``): the run started at GT row R
     <tracker>/<sequence>_sre_<shift>.txt, _sre_<shift>_time.txt   SRE: the run from a perturbed init box
     streaming/<tracker>/<sequence>.txt   with ``streaming=True``: the boxes available at each GT time
@@ -56,6 +57,8 @@ class TaskOutcome:
     streaming_boxes: np.ndarray | None = None
     streaming_updates: int = 0
     error: str | None = None
+    confidence: np.ndarray | None = None
+    states: np.ndarray | None = None
 
 
 @dataclass
@@ -128,6 +131,7 @@ def run_task(task: Task) -> TaskOutcome:
             sys.modules["torch"].set_num_threads(1)
         result = task.run.track(tracker, sequence)
         outcome.boxes, outcome.compute_s = result.boxes, result.compute_s
+        outcome.confidence, outcome.states = result.confidence, result.states
         if task.streaming is not None:
             streamed = stream_track(make_tracker(task.tracker, **task.options), sequence, task.streaming)
             outcome.streaming_boxes = streamed.boxes
@@ -286,7 +290,22 @@ def _resumed_outcome(out_dir: Path, task: Task, num_rows: int) -> TaskOutcome | 
         return None
     if len(boxes) != num_rows or len(compute) != num_rows or (streamed is not None and len(streamed) != num_rows):
         return None
-    return TaskOutcome(task.tracker, sequence, task.run, boxes=boxes, compute_s=compute, streaming_boxes=streamed)
+    confidence, states = read_states(out_dir / task.tracker / f"{stem}_state.txt", num_rows)
+    return TaskOutcome(task.tracker, sequence, task.run, boxes=boxes, compute_s=compute, streaming_boxes=streamed,
+                       confidence=confidence, states=states)
+
+
+def read_states(path: Path, num_rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(confidence, states)`` of a ``_state.txt`` file; NaN and "tracked" where it is missing or short."""
+    confidence, states = np.full(num_rows, np.nan), np.full(num_rows, "tracked", dtype=object)
+    try:
+        rows = [line.split(",") for line in path.read_text().splitlines() if line.strip()]
+    except OSError:
+        return confidence, states
+    if len(rows) == num_rows and all(len(r) == 2 for r in rows):
+        confidence[:] = [float(r[0]) for r in rows]
+        states[:] = [r[1].strip() for r in rows]
+    return confidence, states
 
 
 def _write_outcome(out_dir: Path, outcome: TaskOutcome, stem: str) -> None:
@@ -294,6 +313,9 @@ def _write_outcome(out_dir: Path, outcome: TaskOutcome, stem: str) -> None:
     write_boxes(folder / f"{stem}.txt", outcome.boxes)
     atomic_write_text(folder / f"{stem}_time.txt",
                       "".join(f"{t:.6f}\n" for t in outcome.compute_s))
+    if outcome.states is not None:
+        atomic_write_text(folder / f"{stem}_state.txt",
+                          "".join(f"{c:.4f},{s}\n" for c, s in zip(outcome.confidence, outcome.states)))
     if outcome.streaming_boxes is not None:
         write_boxes(out_dir / "streaming" / outcome.tracker / f"{outcome.sequence}.txt", outcome.streaming_boxes)
 
@@ -375,6 +397,7 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
     scores: dict[str, TrackerScores] = {}
     compute_totals: dict[str, list[float]] = {}
     finished_runs: dict[tuple[str, str], dict[Run, np.ndarray]] = {}
+    first_runs: dict[str, dict[str, TaskOutcome]] = {}  # the runs from row 0, for the failure analysis
     sequence_compute: dict[tuple[str, str], list[float]] = {}  # updates and their seconds, over all runs
     for outcome in itertools.chain(resumed, _run_all(tasks, workers, progress)):
         if outcome.error is not None:
@@ -398,6 +421,8 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
             totals[1] += float(updates.sum())
         if outcome.streaming_boxes is not None:
             entry.streaming[outcome.sequence] = sequence_curves(outcome.streaming_boxes, gt, skip_first=skip_first)
+        if outcome.run == Run():
+            first_runs.setdefault(outcome.tracker, {})[outcome.sequence] = outcome
         runs = finished_runs.setdefault((outcome.tracker, outcome.sequence), {})
         runs[outcome.run] = outcome.boxes
         if protocol.name == "tre" and outcome.run == Run():
@@ -421,6 +446,8 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
     total_fps = {name: (n / s if s > 0 else float("inf")) for name, (n, s) in compute_totals.items()}
     result = ExperimentResult(out_dir, ordered, failures, skip_first, total_fps, protocol)
     payload = result.to_dict()
+    for name in ordered:
+        payload["trackers"][name]["failure_analysis"] = failure_analysis(first_runs.get(name, {}), by_name, skip_first)
     payload["dataset"] = str(Path(dataset_dir).resolve())
     payload["sequences"] = [s.name for s in chosen]
     payload["skipped_sequences"] = skipped
@@ -437,6 +464,18 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
         save_precision_plot({n: s.overall for n, s in ordered.items()}, out_dir / "precision_plot.png",
                             "Precision plot" + of)
     return result
+
+
+def failure_analysis(outcomes: dict[str, TaskOutcome], sequences: dict[str, Sequence], skip_first: bool) -> dict:
+    """:mod:`siamevent.evaluation.failures` of one tracker's runs from row 0, keyed by sequence."""
+    from siamevent.evaluation.failures import loss_scores, sequence_failure, summarise
+
+    per = {name: sequence_failure(o.boxes, sequences[name].groundtruth, skip_first=skip_first)
+           for name, o in outcomes.items()}
+    predictions = [loss_scores(o.boxes, sequences[name].groundtruth, o.confidence, o.states, skip_first=skip_first)
+                   for name, o in outcomes.items() if o.states is not None]
+    ordered = {name: per[name].to_dict() for name in sequences if name in per}
+    return {"summary": summarise(per, predictions), "sequences": ordered}
 
 
 def score_siamevent_variant(dataset_dir, out_dir, options: dict, label: str, *, workers: int = 2,

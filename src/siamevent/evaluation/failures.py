@@ -1,0 +1,119 @@
+"""Where a tracker loses its target, whether it finds it again, and whether its state said so.
+
+Per sequence (one run from the first row):
+
+* ``first_lost_row``: the first scored GT row whose IoU with the box is below :data:`LOST_IOU`
+  (None when there is none);
+* ``recovered``: whether, after that row, the box overlaps the target again (IoU >= :data:`LOST_IOU`)
+  for :data:`RECOVERY_ROWS` scored rows in a row;
+* ``lost_fraction``: the share of scored rows with IoU below :data:`LOST_IOU`.
+
+Over a tracker's sequences, :func:`summarise` counts those lost within their first
+:data:`EARLY_FRACTION` of rows and never recovered, and measures how well the tracker's own
+state and confidence predict a row with IoU below :data:`LOST_IOU`: the area under the
+precision-recall curve (average precision, positives = rows below the IoU), pooled over all
+scored rows, beside the share of positive rows (what a guess scores).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from siamevent.evaluation.metrics import iou, valid_rows
+from siamevent.tracking.base import STATES
+
+#: a box overlapping the GT less than this has lost the target
+LOST_IOU = 0.1
+#: scored rows in a row at or above LOST_IOU that count as finding the target again
+RECOVERY_ROWS = 3
+#: a loss in this leading share of a sequence's rows is an early loss
+EARLY_FRACTION = 0.1
+
+
+@dataclass(frozen=True)
+class SequenceFailure:
+    first_lost_row: int | None
+    recovered: bool
+    lost_fraction: float
+    num_rows: int
+
+    @property
+    def lost_early(self) -> bool:
+        """Lost within the first :data:`EARLY_FRACTION` of rows and never recovered."""
+        return (self.first_lost_row is not None and not self.recovered
+                and self.first_lost_row < EARLY_FRACTION * self.num_rows)
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "lost_early": self.lost_early}
+
+
+def sequence_failure(boxes, groundtruth, *, skip_first: bool = True) -> SequenceFailure:
+    """The failure record of one run's ``boxes`` against ``groundtruth`` (both (N, 4), row-aligned)."""
+    gt = np.asarray(groundtruth, dtype=np.float64)
+    scored = np.flatnonzero(valid_rows(gt, skip_first))
+    overlaps = iou(np.asarray(boxes, dtype=np.float64)[scored], gt[scored])
+    lost = overlaps < LOST_IOU
+    if not lost.any():
+        return SequenceFailure(None, False, 0.0, len(gt))
+    first = int(np.argmax(lost))
+    run, recovered = 0, False
+    for is_lost in lost[first + 1:]:
+        run = 0 if is_lost else run + 1
+        if run >= RECOVERY_ROWS:
+            recovered = True
+            break
+    return SequenceFailure(int(scored[first]), recovered, float(lost.mean()), len(gt))
+
+
+def average_precision(scores, positives) -> float:
+    """Area under the precision-recall curve of ``scores`` ranking ``positives`` first
+    (sum over thresholds of precision x recall gained, ties taken together); NaN without positives."""
+    scores, positives = np.asarray(scores, dtype=np.float64), np.asarray(positives, dtype=bool)
+    if not positives.any():
+        return float("nan")
+    order = np.argsort(-scores, kind="stable")
+    scores, positives = scores[order], positives[order]
+    # the last index of each run of equal scores: a threshold admits a whole tie at once
+    ends = np.flatnonzero(np.r_[scores[1:] != scores[:-1], True])
+    true_positives = np.cumsum(positives)[ends]
+    precision = true_positives / (ends + 1)
+    recall_gain = np.diff(np.r_[0, true_positives]) / positives.sum()
+    return float(np.sum(precision * recall_gain))
+
+
+def loss_scores(boxes, groundtruth, confidence, states, *, skip_first: bool = True):
+    """``(is_lost, 1 - confidence, state rank)`` of the scored rows of one run: the rows to predict and
+    the two predictors (state rank 0 tracked, 1 uncertain, 2 lost)."""
+    gt = np.asarray(groundtruth, dtype=np.float64)
+    scored = valid_rows(gt, skip_first)
+    is_lost = iou(np.asarray(boxes, dtype=np.float64)[scored], gt[scored]) < LOST_IOU
+    doubt = 1.0 - np.asarray(confidence, dtype=np.float64)[scored]
+    rank = np.array([STATES.index(s) for s in np.asarray(states, dtype=object)[scored]], dtype=np.float64)
+    return is_lost, doubt, rank
+
+
+def summarise(failures: dict[str, SequenceFailure], predictions=None) -> dict:
+    """The summary of a tracker's per-sequence failures, and with ``predictions`` (a list of
+    :func:`loss_scores` of its runs) how well its state and confidence predict the lost rows."""
+    early = [name for name, f in failures.items() if f.lost_early]
+    summary = {
+        "lost_iou": LOST_IOU,
+        "sequences": len(failures),
+        "lost_early_never_recovered": len(early),
+        "lost_early_sequences": early,
+        "ever_lost": sum(f.first_lost_row is not None for f in failures.values()),
+        "mean_lost_fraction": float(np.mean([f.lost_fraction for f in failures.values()])) if failures else 0.0,
+    }
+    if predictions:
+        is_lost = np.concatenate([p[0] for p in predictions])
+        doubt = np.concatenate([p[1] for p in predictions])
+        rank = np.concatenate([p[2] for p in predictions])
+        known = np.isfinite(doubt)
+        summary["lost_rows_share"] = float(is_lost.mean()) if len(is_lost) else float("nan")
+        summary["state_average_precision"] = average_precision(rank, is_lost)
+        summary["confidence_average_precision"] = (average_precision(doubt[known], is_lost[known])
+                                                   if known.all() and len(known) else float("nan"))
+        summary["state_counts"] = {s: int((rank == k).sum()) for k, s in enumerate(STATES)}
+    return summary
