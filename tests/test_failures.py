@@ -18,7 +18,7 @@ FAR = [200.0, 200.0, 10.0, 10.0]
 
 def test_a_track_that_never_leaves_the_target_is_never_lost():
     failure = sequence_failure(GT, GT)
-    assert failure == SequenceFailure(None, False, 0.0, 40) and not failure.lost_early
+    assert failure == SequenceFailure(None, False, 0.0, 40, None) and not failure.lost_early
 
 
 def test_the_first_lost_row_and_a_recovery():
@@ -26,7 +26,18 @@ def test_the_first_lost_row_and_a_recovery():
     boxes[2:6] = FAR  # lost at row 2, back from row 6 on
     failure = sequence_failure(boxes, GT)
     assert failure.first_lost_row == 2 and failure.recovered and not failure.lost_early
+    assert failure.lost_for_good_row is None
     assert failure.lost_fraction == pytest.approx(4 / 39)  # the init row is not scored
+
+
+def test_a_blip_then_a_loss_for_good_is_lost_from_the_second_loss():
+    boxes = GT.copy()
+    boxes[2] = FAR
+    boxes[10:] = FAR
+    boxes[30:33] = GT[30:33]  # three rows back on the target are no recovery
+    failure = sequence_failure(boxes, GT)
+    assert (failure.first_lost_row, failure.recovered, failure.lost_for_good_row) == (2, True, 10)
+    assert not failure.lost_early  # row 10 of 40 is past the first tenth
 
 
 def test_a_loss_in_the_first_tenth_never_recovered_is_an_early_loss():
@@ -34,7 +45,7 @@ def test_a_loss_in_the_first_tenth_never_recovered_is_an_early_loss():
     boxes[3:] = FAR
     boxes[20:22] = GT[20:22]  # two rows back on the target are no recovery
     failure = sequence_failure(boxes, GT)
-    assert failure.first_lost_row == 3 and not failure.recovered and failure.lost_early
+    assert failure.first_lost_row == failure.lost_for_good_row == 3 and not failure.recovered and failure.lost_early
     late = GT.copy()
     late[30:] = FAR
     assert not sequence_failure(late, GT).lost_early  # lost, but not early

@@ -33,6 +33,7 @@ COMMAND_MODULES = (
     "render",
     "export_onnx",
     "evaluate",
+    "compare",
     "replay",
 )
 

@@ -6,10 +6,12 @@ Per sequence (one run from the first row):
   (None when there is none);
 * ``recovered``: whether, after that row, the box overlaps the target again (IoU >= :data:`LOST_IOU`)
   for :data:`RECOVERY_ROWS` scored rows in a row;
+* ``lost_for_good_row``: the first row of the loss the box never recovers from (None when it ends
+  on the target);
 * ``lost_fraction``: the share of scored rows with IoU below :data:`LOST_IOU`.
 
-Over a tracker's sequences, :func:`summarise` counts those lost within their first
-:data:`EARLY_FRACTION` of rows and never recovered, and measures how well the tracker's own
+Over a tracker's sequences, :func:`summarise` counts those lost for good within their first
+:data:`EARLY_FRACTION` of rows, and measures how well the tracker's own
 state and confidence predict a row with IoU below :data:`LOST_IOU`: the area under the
 precision-recall curve (average precision, positives = rows below the IoU), pooled over all
 scored rows, beside the share of positive rows (what a guess scores).
@@ -27,7 +29,7 @@ from siamevent.tracking.base import STATES
 #: a box overlapping the GT less than this has lost the target
 LOST_IOU = 0.1
 #: scored rows in a row at or above LOST_IOU that count as finding the target again
-RECOVERY_ROWS = 3
+RECOVERY_ROWS = 5
 #: a loss in this leading share of a sequence's rows is an early loss
 EARLY_FRACTION = 0.1
 
@@ -38,12 +40,12 @@ class SequenceFailure:
     recovered: bool
     lost_fraction: float
     num_rows: int
+    lost_for_good_row: int | None = None
 
     @property
     def lost_early(self) -> bool:
         """Lost within the first :data:`EARLY_FRACTION` of rows and never recovered."""
-        return (self.first_lost_row is not None and not self.recovered
-                and self.first_lost_row < EARLY_FRACTION * self.num_rows)
+        return self.lost_for_good_row is not None and self.lost_for_good_row < EARLY_FRACTION * self.num_rows
 
     def to_dict(self) -> dict:
         return {**asdict(self), "lost_early": self.lost_early}
@@ -58,13 +60,16 @@ def sequence_failure(boxes, groundtruth, *, skip_first: bool = True) -> Sequence
     if not lost.any():
         return SequenceFailure(None, False, 0.0, len(gt))
     first = int(np.argmax(lost))
-    run, recovered = 0, False
-    for is_lost in lost[first + 1:]:
+    # where each run of RECOVERY_ROWS rows on the target ends
+    run, recoveries = 0, []
+    for k, is_lost in enumerate(lost):
         run = 0 if is_lost else run + 1
         if run >= RECOVERY_ROWS:
-            recovered = True
-            break
-    return SequenceFailure(int(scored[first]), recovered, float(lost.mean()), len(gt))
+            recoveries.append(k)
+    recovered = bool(recoveries) and recoveries[-1] > first
+    after = recoveries[-1] + 1 if recoveries else 0
+    for_good = int(scored[after + int(np.argmax(lost[after:]))]) if lost[after:].any() else None
+    return SequenceFailure(int(scored[first]), recovered, float(lost.mean()), len(gt), for_good)
 
 
 def average_precision(scores, positives) -> float:
