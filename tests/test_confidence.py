@@ -91,7 +91,7 @@ def test_the_located_confidence_is_the_squashed_peak_logit():
 
 def test_an_update_without_events_lowers_the_confidence_instead_of_keeping_it():
     stream, boxes, ts = moving_square()
-    tracker = make_tracker(confidence_half_life_us=10_000)
+    tracker = make_tracker(confidence_half_life_us=10_000, uncertain_below=0.5, lost_below=0.25)
     tracker.init(tracker.init_events(stream, 0), boxes[0], 0)
     first = tracker.update(EventStream.empty(WIDTH, HEIGHT), 10_000)
     later = tracker.update(EventStream.empty(WIDTH, HEIGHT), 40_000)

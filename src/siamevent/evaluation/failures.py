@@ -122,3 +122,86 @@ def summarise(failures: dict[str, SequenceFailure], predictions=None) -> dict:
                                                    if known.all() and len(known) else float("nan"))
         summary["state_counts"] = {s: int((rank == k).sum()) for k, s in enumerate(STATES)}
     return summary
+
+
+@dataclass(frozen=True)
+class LossContext:
+    """What the target looked like at the row a track was lost for good (the causes to tell apart)."""
+
+    row: int
+    #: the target's shorter GT side, in sensor pixels
+    target_side_px: float
+    #: the GT centre's move into this row, as a share of how far the search reaches (half the target
+    #: region, per axis; the larger axis): above 1 the target left the search region
+    motion_over_reach: float
+    #: events in the GT box in the window into this row, per pixel of the box (the edge detector
+    #: skips an update at 0.05 per pixel of the larger target region)
+    target_events_per_px: float
+    #: events in the tracker's box in the same window, per pixel of its box: well above the target's
+    #: when the box sits on something else that moves (a distractor)
+    box_events_per_px: float
+    #: pixels the box moved over the rows after the loss (up to RECOVERY_ROWS): near 0 when it held
+    box_moved_px: float
+
+
+def loss_context(sequence, boxes, row: int) -> LossContext:
+    """The :class:`LossContext` of ``boxes`` (one run from row 0 of ``sequence``) at GT row ``row``."""
+    from siamevent.geometry import target_region_size
+
+    gt, ts = sequence.groundtruth, sequence.timestamps_us
+    boxes = np.asarray(boxes, dtype=np.float64)
+    x, y, w, h = gt[row]
+    previous = next((k for k in range(row - 1, -1, -1) if np.all(np.isfinite(gt[k]))), row)
+    move = np.abs((gt[row, :2] + gt[row, 2:] / 2) - (gt[previous, :2] + gt[previous, 2:] / 2))
+    reach = np.asarray(target_region_size(w, h)) / 2.0
+    window = sequence.events().slice_time_right_closed(int(ts[max(row - 1, 0)]), int(ts[row]))
+
+    def density(box) -> float:
+        bx, by, bw, bh = box
+        inside = (window.x >= bx) & (window.x < bx + bw) & (window.y >= by) & (window.y < by + bh)
+        return float(inside.sum()) / max(bw * bh, 1.0)
+
+    later = boxes[row: min(row + RECOVERY_ROWS, len(boxes) - 1) + 1]
+    moved = np.linalg.norm((later[-1, :2] + later[-1, 2:] / 2) - (later[0, :2] + later[0, 2:] / 2))
+    return LossContext(row, float(min(w, h)), float(np.max(move / reach)), density(gt[row]), density(boxes[row]),
+                       float(moved))
+
+
+def main(argv=None) -> int:
+    """Print the failures of one tracker in an ``evaluate`` output, with each loss's context."""
+    import argparse
+    from pathlib import Path
+
+    from siamevent.data.sequence import Dataset, read_boxes
+
+    parser = argparse.ArgumentParser(prog="python -m siamevent.evaluation.failures", description=main.__doc__)
+    parser.add_argument("results", type=Path, help="the --out folder of siamevent evaluate")
+    parser.add_argument("--dataset", required=True, help="the dataset it evaluated")
+    parser.add_argument("--tracker", default="siamevent")
+    parser.add_argument("--sequences", default=None, help="A,B: only these (default: every one in the results)")
+    args = parser.parse_args(argv)
+    dataset = Dataset(args.dataset)
+    names = args.sequences.split(",") if args.sequences else sorted(
+        p.name[:-4] for p in (args.results / args.tracker).glob("*.txt") if p.stem in dataset.names)
+    print(f"{'sequence':24s} first  good  rec  lost   side  motion  target/px  box/px  moved")
+    for name in names:
+        sequence = dataset[name]
+        boxes = read_boxes(args.results / args.tracker / f"{name}.txt")
+        failure = sequence_failure(boxes, sequence.groundtruth)
+        line = (f"{name:24s} {_row(failure.first_lost_row)} {_row(failure.lost_for_good_row)} "
+                f"{'yes' if failure.recovered else ' no'}  {failure.lost_fraction:4.2f}")
+        row = failure.lost_for_good_row if failure.lost_for_good_row is not None else failure.first_lost_row
+        if row is not None:
+            c = loss_context(sequence, boxes, row)
+            line += (f"  {c.target_side_px:5.1f}  {c.motion_over_reach:6.2f}  {c.target_events_per_px:9.3f}  "
+                     f"{c.box_events_per_px:6.3f}  {c.box_moved_px:5.1f}")
+        print(line + ("  early" if failure.lost_early else ""))
+    return 0
+
+
+def _row(row) -> str:
+    return f"{row:5d}" if row is not None else "    -"
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -103,12 +103,19 @@ class TrackerConfig(StrictConfig):
     confidence_measure: Literal["peak", "sidelobe"] = "peak"
     #: a box whose confidence is below this is reported "uncertain" (chosen on `val`, docs/tracking.md,
     #: "Confidence and state")
-    uncertain_below: float = 0.5
+    uncertain_below: float = 0.58
     #: a box whose confidence is below this is reported "lost"; at most ``uncertain_below``
-    lost_below: float = 0.25
+    lost_below: float = 0.52
     #: an update that does not search (too few events in the target region, or a held peak) keeps the
     #: box, and its confidence halves for each this many microseconds since the last located update
     confidence_half_life_us: int = 500_000
+    #: re-detection: when an update's confidence falls below this, search a region ``redetect_scale``
+    #: times as wide (same pixel scale) for the first template, and move there when that match's
+    #: confidence is above this and above the update's; an update skipped for too few events in the
+    #: target region searches so too once its decayed confidence is below this. None = off
+    redetect_below: float | None = None
+    #: with ``redetect_below``: the widened search region's side, in usual search regions
+    redetect_scale: float = 2.0
     #: threads for torch / onnxruntime; 0 keeps the library default (all cores). On a
     #: machine shared with other busy processes use 1: a parallel region waits for
     #: its slowest thread, and descheduled threads made the fast network's torch
@@ -171,6 +178,10 @@ class TrackerConfig(StrictConfig):
         if not 0.0 <= self.lost_below <= self.uncertain_below <= 1.0:
             raise ConfigError(f"TrackerConfig needs 0 <= lost_below <= uncertain_below <= 1, got lost_below="
                               f"{self.lost_below}, uncertain_below={self.uncertain_below}")
+        if self.redetect_below is not None and not 0.0 <= self.redetect_below <= 1.0:
+            raise ConfigError(f"TrackerConfig.redetect_below must be in [0, 1] or null, got {self.redetect_below}")
+        if self.redetect_scale < 1.0:
+            raise ConfigError(f"TrackerConfig.redetect_scale must be >= 1, got {self.redetect_scale}")
         if self.confidence_half_life_us <= 0:
             raise ConfigError(f"TrackerConfig.confidence_half_life_us must be positive, got {self.confidence_half_life_us}")
         if self.num_threads < 0:

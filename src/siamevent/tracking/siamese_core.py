@@ -287,6 +287,31 @@ class SiameseLocator:
         return Location((float(cx), float(cy)), (float(w), float(h)), peak_score, scale_index,
                         peak_to_sidelobe(raw[scale_index]))
 
+    def widened_instance_size(self, factor: float) -> int | None:
+        """The side of a search tensor ``factor`` times as wide as the usual one at the same pixel
+        scale, rounded so the network's stride tiles it; None before the first :meth:`locate`."""
+        if self._stride is None:
+            return None
+        steps = round((self.instance_size * factor - self.exemplar_size) / self._stride)
+        return int(self.exemplar_size + self._stride * max(steps, 1))
+
+    def redetect(self, search_tensor: np.ndarray, center, search_size) -> tuple[tuple[float, float], float]:
+        """The best match of the first template (the one :meth:`set_template` took, before any blend)
+        in one wide ``(C, I', I')`` search tensor covering ``search_size`` sensor pixels around
+        ``center``: ``(centre, peak logit)``. No cosine window, no filter: the peak may be anywhere."""
+        if self._first_template is None:
+            raise TrackingError("set_template() must be called before redetect()")
+        x = np.asarray(search_tensor, dtype=np.float32)[None]
+        raw = self.branches.responses(self._first_template, x)[0].astype(np.float32, copy=False)
+        side = raw.shape[-1] * self.config.response_upsample
+        response = cv2.resize(raw, (side, side), interpolation=cv2.INTER_CUBIC)
+        row, col = np.unravel_index(int(np.argmax(response)), response.shape)
+        centre_index = (side - 1) / 2.0
+        pixels_per_instance = np.asarray(search_size, dtype=np.float64) / x.shape[-1]
+        disp = np.array([col - centre_index, row - centre_index]) * self._stride / self.config.response_upsample
+        cx, cy = np.asarray(center, dtype=np.float64) + disp * pixels_per_instance
+        return (float(cx), float(cy)), float(response[row, col])
+
     def _with_filter(self, response: np.ndarray, features: np.ndarray, response_size: int,
                      upsampled_side: int) -> np.ndarray:
         """``response`` and the online filter's, each scaled to [0, 1], mixed by ``online_filter_weight``."""

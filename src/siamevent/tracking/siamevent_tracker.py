@@ -105,6 +105,8 @@ class SiamEventTracker(EventTracker):
         self.num_updates = 0
         self.num_skipped = 0
         self.num_held = 0
+        self.num_redetections = 0  # widened searches run (TrackerConfig.redetect_below)
+        self.num_redetected = 0  # of which moved the box
 
     @classmethod
     def from_pretrained(cls, config: str = "fast", weights: str | os.PathLike | None = None,
@@ -244,6 +246,8 @@ class SiamEventTracker(EventTracker):
         self.num_updates = 0
         self.num_skipped = 0
         self.num_held = 0
+        self.num_redetections = 0
+        self.num_redetected = 0
         return cx, cy, w, h
 
     @property
@@ -304,6 +308,9 @@ class SiamEventTracker(EventTracker):
             self.edge_detector is not None and self.edge_detector.is_static(events, self._center, self._size)
         ):
             self.num_skipped += 1
+            held = self.tracked_box().confidence
+            if len(events) and self._redetects(held):
+                self._redetect(events, self._search_region(), t0, t_us, held)
             return self.tracked_box()
         search_size = self._search_region()
         if reached is not events:
@@ -318,12 +325,35 @@ class SiamEventTracker(EventTracker):
             return self.tracked_box(min(confidence, self.tracked_box().confidence))
         self._confidence, self._t_located = confidence, t_us
         self._center, self._size = location.center, location.target_size
+        if self._redetects(confidence):
+            self._redetect(events, search_size, t0, t_us, confidence)
         # A frames template's branch takes image crops, and an update has only events: it stays.
         if self.config.template_update_rate > 0 and not self.frames_template:
             template = self.embed_regions(events, self._center, [self._target_region(*self._size)],
                                           self.exemplar_size, t0, t_us)
             self.locator.blend_template(template, self.config.template_update_rate)
         return self.tracked_box()
+
+    def _redetects(self, confidence: float) -> bool:
+        return self.config.redetect_below is not None and confidence < self.config.redetect_below
+
+    def _redetect(self, events: EventStream, search_size, t0: int, t_us: int, confidence: float) -> None:
+        """Search ``redetect_scale`` x the search region for the first template; move there when the
+        match is confident enough (``TrackerConfig.redetect_below``) and more so than ``confidence``."""
+        side = self.locator.widened_instance_size(self.config.redetect_scale)
+        if side is None:
+            return
+        factor = side / self.instance_size
+        wide = (search_size[0] * factor, search_size[1] * factor)
+        tensor = self.embed_regions(events, self._center, [wide], side, t0, t_us)[0]
+        center, peak = self.locator.redetect(tensor, self._center, wide)
+        found = located_confidence(peak, float("nan"), "peak")
+        self.num_redetections += 1
+        if found >= self.config.redetect_below and found > confidence:
+            cx, cy, w, h = clamp_state(*center, *self._size, self._sensor, self.config.min_target_size)
+            self._center, self._size = (cx, cy), (w, h)
+            self._confidence, self._t_located = found, t_us
+            self.num_redetected += 1
 
     def _own_window(self, events: EventStream, t0: int) -> EventStream:
         """The events of ``(t0, t_now]`` of a window that reaches back further (``search_reach_us``)."""
@@ -479,4 +509,5 @@ class SiamEventTracker(EventTracker):
         if self.deferred_template is not None:
             info = {**info, "template": self.deferred_template}
         return TrackResult.from_rows(rows, **info, updates=self.num_updates, skipped=self.num_skipped,
-                                    held=self.num_held)
+                                    held=self.num_held, redetections=self.num_redetections,
+                                    redetected=self.num_redetected)
