@@ -65,6 +65,8 @@ def test_a_box_mostly_off_the_sensor_is_lost_and_reported_on_it():
     assert tuple(off) == (0.0, 60.0, 20.0, 20.0) == onto_sensor((-15.0, 70.0, 20.0, 20.0), (100, 80))
     assert visible_fraction(off, (100, 80)) == 1.0
     assert onto_sensor((-5.0, -5.0, 300.0, 20.0), (100, 80)) == (0.0, 0.0, 100.0, 20.0)
+    doubted = reported_box((-8.0, 10.0, 20.0, 20.0), 0.0, (100, 80), config)  # lost by its confidence
+    assert doubted.state == "lost" and tuple(doubted) == (0.0, 10.0, 20.0, 20.0)
 
 
 def test_every_update_reports_a_confidence_and_a_state():

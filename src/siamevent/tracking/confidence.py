@@ -4,7 +4,7 @@ A located update's confidence is read from the response map the search already c
 (``TrackerConfig.confidence_measure``); an update that does not search keeps the last located
 confidence, halved per ``confidence_half_life_us`` since then. Two thresholds of the config turn it
 into ``tracked`` / ``uncertain`` / ``lost``. A box mostly off the sensor is ``lost`` whatever its
-confidence, and is reported moved wholly onto the sensor.
+confidence, and a lost box is reported moved wholly onto the sensor.
 """
 
 from __future__ import annotations
@@ -59,7 +59,11 @@ def state_of(confidence: float, config: TrackerConfig) -> str:
 
 
 def reported_box(box, confidence: float, sensor_size, config: TrackerConfig) -> TrackedBox:
-    """The :class:`TrackedBox` a tracker yields for its ``box``: lost and on the sensor when mostly off it."""
+    """The :class:`TrackedBox` a tracker yields for its ``box``: lost when mostly off the sensor, and a
+    lost box moved wholly onto the sensor (a tracked or uncertain one may overhang the border)."""
+    state = state_of(confidence, config)
     if sensor_size is not None and visible_fraction(box, sensor_size) < MIN_VISIBLE_FRACTION:
-        return TrackedBox(onto_sensor(box, sensor_size), confidence, "lost")
-    return TrackedBox(box, confidence, state_of(confidence, config))
+        state = "lost"
+    if state == "lost" and sensor_size is not None:
+        box = onto_sensor(box, sensor_size)
+    return TrackedBox(box, confidence, state)

@@ -108,7 +108,7 @@ class TrackerConfig(StrictConfig):
     lost_below: float = 0.52
     #: an update that does not search (too few events in the target region, or a held peak) keeps the
     #: box, and its confidence halves for each this many microseconds since the last located update
-    confidence_half_life_us: int = 500_000
+    confidence_half_life_us: int = 200_000
     #: re-detection: when an update's confidence falls below this, search a region ``redetect_scale``
     #: times as wide (same pixel scale) for the first template, and move there when that match's
     #: confidence is above this and above the update's; an update skipped for too few events in the
