@@ -42,14 +42,17 @@ def test_the_wide_search_maps_its_peak_back_to_sensor_pixels():
 def test_redetection_settings_are_checked():
     with pytest.raises(ConfigError, match="redetect_below"):
         TrackerConfig(redetect_below=1.5)
+    with pytest.raises(ConfigError, match="redetect_accept"):
+        TrackerConfig(redetect_accept=-0.1)
     with pytest.raises(ConfigError, match="redetect_scale"):
         TrackerConfig(redetect_scale=0.5)
 
 
-@pytest.mark.parametrize("peak, moves", [(6.0, True), (-3.0, False)])
-def test_a_doubtful_update_moves_to_a_confident_wide_match_only(peak, moves):
+@pytest.mark.parametrize("peak, accept, moves", [(6.0, None, True), (-3.0, None, False), (3.0, 0.9, True),
+                                                 (3.0, 0.99, False)])
+def test_a_doubtful_update_moves_to_a_confident_wide_match_only(peak, accept, moves):
     stream, boxes, ts = moving_square()
-    tracker = make_tracker(edge_detector=False, redetect_below=0.99)
+    tracker = make_tracker(edge_detector=False, redetect_below=0.99, redetect_accept=accept)
     tracker.init(tracker.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
     calls = []
 
@@ -64,7 +67,7 @@ def test_a_doubtful_update_moves_to_a_confident_wide_match_only(peak, moves):
     assert ((x + w / 2, y + h / 2) == pytest.approx((90.0, 60.0))) == moves
     assert tracker.num_redetections == 1 and tracker.num_redetected == int(moves)
     if moves:
-        assert box.confidence == pytest.approx(1 / (1 + np.exp(-6.0)))
+        assert box.confidence == pytest.approx(1 / (1 + np.exp(-peak)))
 
 
 def test_a_held_box_searches_wide_once_its_confidence_has_decayed():

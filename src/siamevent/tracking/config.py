@@ -111,9 +111,13 @@ class TrackerConfig(StrictConfig):
     confidence_half_life_us: int = 200_000
     #: re-detection: when an update's confidence falls below this, search a region ``redetect_scale``
     #: times as wide (same pixel scale) for the first template, and move there when that match's
-    #: confidence is above this and above the update's; an update skipped for too few events in the
-    #: target region searches so too once its decayed confidence is below this. None = off
+    #: confidence is at least ``redetect_accept`` and above the update's; an update skipped for too
+    #: few events in the target region searches so too once its decayed confidence is below this.
+    #: None = off
     redetect_below: float | None = None
+    #: with ``redetect_below``: the confidence a widened search's match needs to move the box; None
+    #: takes ``redetect_below``
+    redetect_accept: float | None = None
     #: with ``redetect_below``: the widened search region's side, in usual search regions
     redetect_scale: float = 2.0
     #: threads for torch / onnxruntime; 0 keeps the library default (all cores). On a
@@ -180,6 +184,8 @@ class TrackerConfig(StrictConfig):
                               f"{self.lost_below}, uncertain_below={self.uncertain_below}")
         if self.redetect_below is not None and not 0.0 <= self.redetect_below <= 1.0:
             raise ConfigError(f"TrackerConfig.redetect_below must be in [0, 1] or null, got {self.redetect_below}")
+        if self.redetect_accept is not None and not 0.0 <= self.redetect_accept <= 1.0:
+            raise ConfigError(f"TrackerConfig.redetect_accept must be in [0, 1] or null, got {self.redetect_accept}")
         if self.redetect_scale < 1.0:
             raise ConfigError(f"TrackerConfig.redetect_scale must be >= 1, got {self.redetect_scale}")
         if self.confidence_half_life_us <= 0:

@@ -339,7 +339,7 @@ class SiamEventTracker(EventTracker):
 
     def _redetect(self, events: EventStream, search_size, t0: int, t_us: int, confidence: float) -> None:
         """Search ``redetect_scale`` x the search region for the first template; move there when the
-        match is confident enough (``TrackerConfig.redetect_below``) and more so than ``confidence``."""
+        match is confident enough (``TrackerConfig.redetect_accept``) and more so than ``confidence``."""
         side = self.locator.widened_instance_size(self.config.redetect_scale)
         if side is None:
             return
@@ -349,7 +349,8 @@ class SiamEventTracker(EventTracker):
         center, peak = self.locator.redetect(tensor, self._center, wide)
         found = located_confidence(peak, float("nan"), "peak")
         self.num_redetections += 1
-        if found >= self.config.redetect_below and found > confidence:
+        accept = self.config.redetect_accept if self.config.redetect_accept is not None else self.config.redetect_below
+        if found >= accept and found > confidence:
             cx, cy, w, h = clamp_state(*center, *self._size, self._sensor, self.config.min_target_size)
             self._center, self._size = (cx, cy), (w, h)
             self._confidence, self._t_located = found, t_us
