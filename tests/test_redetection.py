@@ -86,3 +86,10 @@ def test_a_held_box_searches_wide_once_its_confidence_has_decayed():
     box = tracker.update(far.slice_time_right_closed(t, t2), t2)
     assert len(found) == 1 and tracker.num_skipped == 2
     assert (box[0] + box[2] / 2, box[1] + box[3] / 2) == pytest.approx((100.0, 70.0))
+
+
+def test_redetection_with_exported_graphs_is_refused_in_one_line():
+    from siamevent.errors import TrackingError
+
+    with pytest.raises(TrackingError, match="torch backend"):
+        make_tracker(redetect_below=0.3, backend="onnx")

@@ -77,6 +77,9 @@ class SiamEventTracker(EventTracker):
             import torch
 
             torch.set_num_threads(self.config.num_threads)
+        if self.config.redetect_below is not None and (self.config.backend == "onnx" or branches is not None):
+            raise TrackingError("re-detection (redetect_below) searches a wider tensor than the exported graphs take; "
+                                "track with the torch backend and one checkpoint, or drop redetect_below")
         if branches is None and self.config.backend == "onnx":
             from siamevent.tracking.onnx_backend import OnnxBranches
 
