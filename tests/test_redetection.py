@@ -93,3 +93,17 @@ def test_redetection_with_exported_graphs_is_refused_in_one_line():
 
     with pytest.raises(TrackingError, match="torch backend"):
         make_tracker(redetect_below=0.3, backend="onnx")
+
+
+def test_the_edge_detector_can_judge_the_events_the_search_reaches_back_to():
+    stream, boxes, ts = moving_square()
+    t_now, reach = int(ts[3]), 50_000
+    older = stream.slice_time_right_closed(t_now - reach, t_now)  # nothing after t_now: the own window is empty
+    skipped = []
+    for judge_reach in (False, True):
+        tracker = make_tracker(max_search_density=2.0, search_reach_us=reach, edge_detector_reach=judge_reach)
+        tracker.init(tracker.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+        tracker.place(tuple(boxes[3]), t_now)
+        tracker.update(older, t_now + 20_000)
+        skipped.append(tracker.num_skipped)
+    assert skipped == [1, 0]

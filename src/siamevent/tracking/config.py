@@ -70,6 +70,10 @@ class TrackerConfig(StrictConfig):
     #: edge detector still judges the update's own window. 0 = the window only; without a cap
     #: or with another window mode it has no effect (:attr:`reach_us`)
     search_reach_us: int = 0
+    #: with a search reach in effect (:attr:`reach_us`): the edge detector judges the events the search
+    #: reaches back to, not the update's own window, so a small or slow target whose own window holds
+    #: too few events is still searched for (the box is otherwise held while the target moves on)
+    edge_detector_reach: bool = False
     #: keep the previous box when the winning response peak (a logit: the network's
     #: target/background decision is at 0) is below this; None always moves (SiamFC)
     min_peak_logit: float | None = None

@@ -307,8 +307,9 @@ class SiamEventTracker(EventTracker):
         self.num_updates += 1
         if self.deferred_template == "none":
             return self._take_template(events, t0, t_us)
-        if len(events) == 0 or (
-            self.edge_detector is not None and self.edge_detector.is_static(events, self._center, self._size)
+        judged = reached if self.config.edge_detector_reach else events
+        if len(judged) == 0 or (
+            self.edge_detector is not None and self.edge_detector.is_static(judged, self._center, self._size)
         ):
             self.num_skipped += 1
             held = self.tracked_box().confidence
