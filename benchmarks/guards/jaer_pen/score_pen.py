@@ -56,6 +56,7 @@ def main() -> int:
     parser.add_argument("--tracker-set", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
     boxes, labels, in_view = track_pen(args.recording, **parse_tracker_overrides(args.tracker_set))
+    first = len(read_labels()[0]) - len(boxes)  # rows are numbered as in groundtruth.csv
     plain = np.array([tuple(b) for b in boxes])
     print(f"success score, rows in view: {sequence_curves(plain, labels).success_score:.3f}")
     overlaps = iou(plain, np.where(in_view[:, None], labels, -1e6))
@@ -63,11 +64,11 @@ def main() -> int:
         states = [boxes[k].state for k in range(start, stop)]
         on_sensor = min(visible_fraction(boxes[k], (128, 128)) for k in range(start, stop))
         doubtful = sum(s != "tracked" for s in states[1:]) / max(len(states) - 1, 1)
-        print(f"out of view rows {start}-{stop - 1}: lost or uncertain {doubtful:.2f} of them after the first; "
+        print(f"out of view rows {first + start}-{first + stop - 1}: lost or uncertain {doubtful:.2f} of them after the first; "
               f"least share of a box on the sensor {on_sensor:.2f}")
         if stop < len(in_view):
             back = next((k - stop for k in range(stop, len(in_view)) if in_view[k] and overlaps[k] >= 0.1), None)
-            print(f"  the pen is back at row {stop}: the box overlaps it {'never' if back is None else f'{back} row(s) later'}")
+            print(f"  the pen is back at row {first + stop}: the box overlaps it {'never' if back is None else f'{back} row(s) later'}")
     return 0
 
 
