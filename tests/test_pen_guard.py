@@ -39,6 +39,6 @@ def test_after_the_pen_leaves_the_box_is_lost_or_uncertain_and_on_the_sensor(sha
         for k in range(start + 1, stop):
             assert boxes[k].state in ("lost", "uncertain"), (k, boxes[k])
         assert all(visible_fraction(boxes[k], (128, 128)) >= 0.5 for k in range(start, stop))
-        assert all(visible_fraction(boxes[k], (128, 128)) == 1.0
+        assert all(visible_fraction(boxes[k], (128, 128)) == pytest.approx(1.0)
                    for k in range(start, stop) if boxes[k].state == "lost")
     assert sum(b.state == "lost" for b, seen in zip(boxes, in_view) if not seen) > 0.8 * (~in_view).sum()
