@@ -34,6 +34,7 @@ COMMAND_MODULES = (
     "export_onnx",
     "evaluate",
     "score",
+    "compare",
     "replay",
 )
 

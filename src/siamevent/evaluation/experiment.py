@@ -4,6 +4,7 @@ Outputs under ``out_dir``::
 
     <tracker>/<sequence>.txt          x,y,w,h per GT row (got10k result file)
     <tracker>/<sequence>_time.txt     seconds of compute per GT row
+    <tracker>/<sequence>_state.txt    the tracker's confidence,state per GT row
     <tracker>/<sequence>_start<R>.txt, _start<R>_time.txt   TRE (``protocol``): the run started at GT row R
     <tracker>/<sequence>_sre_<shift>.txt, _sre_<shift>_time.txt   SRE: the run from a perturbed init box
     streaming/<tracker>/<sequence>.txt   with ``streaming=True``: the boxes available at each GT time
@@ -70,6 +71,8 @@ class TaskOutcome:
     streaming_boxes: np.ndarray | None = None
     streaming_updates: int = 0
     error: str | None = None
+    confidence: np.ndarray | None = None
+    states: np.ndarray | None = None
 
 
 @dataclass
@@ -107,6 +110,8 @@ class ExperimentResult:
     first_row: str = "skip"
     #: the boxes scored: ``{(tracker, sequence): {Run: boxes}}``
     runs: dict = field(default_factory=dict)
+    #: per tracker, :func:`failure_analysis` of its runs from row 0
+    failure_analysis: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         out = {"skip_first": self.skip_first, "first_row": self.first_row, "trackers": {}, "failures": self.failures}
@@ -128,6 +133,8 @@ class ExperimentResult:
                     "overall": scores.overall_streaming.scores().to_dict(),
                     "sequences": {seq: c.scores().to_dict() for seq, c in scores.streaming.items()},
                 }
+            if name in self.failure_analysis:
+                entry["failure_analysis"] = self.failure_analysis[name]
             out["trackers"][name] = entry
         return out
 
@@ -147,6 +154,7 @@ def run_task(task: Task) -> TaskOutcome:
             sys.modules["torch"].set_num_threads(1)
         result = task.run.track(tracker, sequence)
         outcome.boxes, outcome.compute_s = result.boxes, result.compute_s
+        outcome.confidence, outcome.states = result.confidence, result.states
         if task.streaming is not None:
             streamed = stream_track(make_tracker(task.tracker, **task.options), sequence, task.streaming)
             outcome.streaming_boxes = streamed.boxes
@@ -327,8 +335,27 @@ def _read_outcome(out_dir: Path, task: Task, num_rows: int) -> tuple[TaskOutcome
         if rows is not None and len(rows) != num_rows:
             return None, f"{path.name} has {len(rows)} rows where the GT has {num_rows}"
     sequence = Path(task.sequence_dir).name
+    confidence, states = read_states(_state_path(out_dir, task), num_rows)
     return TaskOutcome(task.tracker, sequence, task.run, boxes=boxes, compute_s=compute,
-                       streaming_boxes=streamed), ""
+                       streaming_boxes=streamed, confidence=confidence, states=states), ""
+
+
+def _state_path(out_dir: Path, task: Task) -> Path:
+    """Where ``task``'s confidence,state rows are written."""
+    return out_dir / task.tracker / f"{task.run.stem(Path(task.sequence_dir).name)}_state.txt"
+
+
+def read_states(path: Path, num_rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(confidence, states)`` of a ``_state.txt`` file; NaN and "tracked" where it is missing or short."""
+    confidence, states = np.full(num_rows, np.nan), np.full(num_rows, "tracked", dtype=object)
+    try:
+        rows = [line.split(",") for line in path.read_text().splitlines() if line.strip()]
+    except OSError:
+        return confidence, states
+    if len(rows) == num_rows and all(len(r) == 2 for r in rows):
+        confidence[:] = [float(r[0]) for r in rows]
+        states[:] = [r[1].strip() for r in rows]
+    return confidence, states
 
 
 def _move_aside_unusable(out_dir: Path, task: Task, why: str) -> None:
@@ -336,7 +363,8 @@ def _move_aside_unusable(out_dir: Path, task: Task, why: str) -> None:
     keep it, under another name, rather than write over it (one warning line per run)."""
     from siamevent.evaluation.result_files import move_aside
 
-    paths = [p for p in _result_paths(out_dir, task) if p is not None and (p.is_file() or p.is_symlink())]
+    paths = [p for p in (*_result_paths(out_dir, task), _state_path(out_dir, task))
+             if p is not None and (p.is_file() or p.is_symlink())]
     if paths:
         moved = [move_aside(path).name for path in paths]
         warnings.warn(f"{paths[0]}: not a whole result of this evaluation ({why}); kept as "
@@ -353,6 +381,9 @@ def _write_outcome(out_dir: Path, outcome: TaskOutcome, task: Task, num_rows: in
     write_times(time_path, outcome.compute_s)
     if streaming_path is not None:
         write_result_boxes(streaming_path, outcome.streaming_boxes)
+    if outcome.states is not None:
+        atomic_write_text(_state_path(out_dir, task),
+                          "".join(f"{c:.4f},{s}\n" for c, s in zip(outcome.confidence, outcome.states)))
     written, why = _read_outcome(out_dir, task, num_rows)
     if written is None:
         raise SiamEventError(f"{boxes_path}: cannot be read back after writing ({why})")
@@ -534,6 +565,7 @@ def score_outcomes(outcomes, tracker_names, chosen, out_dir: Path, *, first_row:
     scores: dict[str, TrackerScores] = {}
     compute_totals: dict[str, list[float]] = {}
     finished_runs: dict[tuple[str, str], dict[Run, np.ndarray]] = {}
+    first_runs: dict[str, dict[str, TaskOutcome]] = {}  # the runs from row 0, for the failure analysis
     sequence_compute: dict[tuple[str, str], list[float]] = {}  # updates and their seconds, over all runs
 
     def scored(boxes, gt):
@@ -559,6 +591,8 @@ def score_outcomes(outcomes, tracker_names, chosen, out_dir: Path, *, first_row:
             totals[1] += float(updates.sum())
         if outcome.streaming_boxes is not None:
             entry.streaming[outcome.sequence] = scored(outcome.streaming_boxes, gt)
+        if outcome.run == Run():
+            first_runs.setdefault(outcome.tracker, {})[outcome.sequence] = outcome
         runs = finished_runs.setdefault((outcome.tracker, outcome.sequence), {})
         runs[outcome.run] = outcome.boxes
         if protocol.name == "tre" and outcome.run == Run():
@@ -583,7 +617,9 @@ def score_outcomes(outcomes, tracker_names, chosen, out_dir: Path, *, first_row:
             if len(entry.sequences) == len(chosen):
                 ordered[name] = entry
     total_fps = {name: rate(n, s) for name, (n, s) in compute_totals.items()}
-    return ExperimentResult(out_dir, ordered, failures, skip_first, total_fps, protocol, first_row, finished_runs)
+    analysis = {name: failure_analysis(first_runs.get(name, {}), by_name, skip_first) for name in ordered}
+    return ExperimentResult(out_dir, ordered, failures, skip_first, total_fps, protocol, first_row, finished_runs,
+                            analysis)
 
 
 def write_reports(report_dir: Path, result: ExperimentResult, payload: dict, sequence_names: list[str], *,
@@ -620,6 +656,18 @@ def export_results(out_dir: Path, export_dir: Path, tracker_names, chosen, resul
                 seconds = read_times(out_dir / name / f"{seq.name}_time.txt")
             results[name][seq.name] = (result.runs[(name, seq.name)][Run()], seconds)
     return export_got10k(export_dir, results, {seq.name: seq.groundtruth for seq in chosen})
+
+
+def failure_analysis(outcomes: dict[str, TaskOutcome], sequences: dict[str, Sequence], skip_first: bool) -> dict:
+    """:mod:`siamevent.evaluation.failures` of one tracker's runs from row 0, keyed by sequence."""
+    from siamevent.evaluation.failures import loss_scores, sequence_failure, summarise
+
+    per = {name: sequence_failure(o.boxes, sequences[name].groundtruth, skip_first=skip_first)
+           for name, o in outcomes.items()}
+    predictions = [loss_scores(o.boxes, sequences[name].groundtruth, o.confidence, o.states, skip_first=skip_first)
+                   for name, o in outcomes.items() if o.states is not None]
+    ordered = {name: per[name].to_dict() for name in sequences if name in per}
+    return {"summary": summarise(per, predictions), "sequences": ordered}
 
 
 def score_siamevent_variant(dataset_dir, out_dir, options: dict, label: str, *, workers: int = 2,

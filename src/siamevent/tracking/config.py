@@ -70,6 +70,10 @@ class TrackerConfig(StrictConfig):
     #: edge detector still judges the update's own window. 0 = the window only; without a cap
     #: or with another window mode it has no effect (:attr:`reach_us`)
     search_reach_us: int = 0
+    #: with a search reach in effect (:attr:`reach_us`): the edge detector judges the events the search
+    #: reaches back to, not the update's own window, so a small or slow target whose own window holds
+    #: too few events is still searched for (the box is otherwise held while the target moves on)
+    edge_detector_reach: bool = False
     #: keep the previous box when the winning response peak (a logit: the network's
     #: target/background decision is at 0) is below this; None always moves (SiamFC)
     min_peak_logit: float | None = None
@@ -97,6 +101,29 @@ class TrackerConfig(StrictConfig):
     backend: Literal["torch", "onnx"] = "torch"
     #: smallest width/height (pixels) the tracked box may shrink to
     min_target_size: float = 2.0
+    #: what each located update's confidence (:mod:`siamevent.tracking.confidence`) is read from:
+    #: "peak" squashes the winning response peak (a logit) with the logistic function; "sidelobe"
+    #: squashes how far that peak stands out of the rest of its map (peak to sidelobe ratio)
+    confidence_measure: Literal["peak", "sidelobe"] = "peak"
+    #: a box whose confidence is below this is reported "uncertain" (chosen on `val`, docs/tracking.md,
+    #: "Confidence and state")
+    uncertain_below: float = 0.58
+    #: a box whose confidence is below this is reported "lost"; at most ``uncertain_below``
+    lost_below: float = 0.52
+    #: an update that does not search (too few events in the target region, or a held peak) keeps the
+    #: box, and its confidence halves for each this many microseconds since the last located update
+    confidence_half_life_us: int = 200_000
+    #: re-detection: when an update's confidence falls below this, search a region ``redetect_scale``
+    #: times as wide (same pixel scale) for the first template, and move there when that match's
+    #: confidence is at least ``redetect_accept`` and above the update's; an update skipped for too
+    #: few events in the target region searches so too once its decayed confidence is below this.
+    #: None = off
+    redetect_below: float | None = None
+    #: with ``redetect_below``: the confidence a widened search's match needs to move the box; None
+    #: takes ``redetect_below``
+    redetect_accept: float | None = None
+    #: with ``redetect_below``: the widened search region's side, in usual search regions
+    redetect_scale: float = 2.0
     #: threads for torch / onnxruntime; 0 keeps the library default (all cores). On a
     #: machine shared with other busy processes use 1: a parallel region waits for
     #: its slowest thread, and descheduled threads made the fast network's torch
@@ -156,6 +183,17 @@ class TrackerConfig(StrictConfig):
             raise ConfigError(
                 f"TrackerConfig.min_target_size must be positive, got {self.min_target_size}"
             )
+        if not 0.0 <= self.lost_below <= self.uncertain_below <= 1.0:
+            raise ConfigError(f"TrackerConfig needs 0 <= lost_below <= uncertain_below <= 1, got lost_below="
+                              f"{self.lost_below}, uncertain_below={self.uncertain_below}")
+        if self.redetect_below is not None and not 0.0 <= self.redetect_below <= 1.0:
+            raise ConfigError(f"TrackerConfig.redetect_below must be in [0, 1] or null, got {self.redetect_below}")
+        if self.redetect_accept is not None and not 0.0 <= self.redetect_accept <= 1.0:
+            raise ConfigError(f"TrackerConfig.redetect_accept must be in [0, 1] or null, got {self.redetect_accept}")
+        if self.redetect_scale < 1.0:
+            raise ConfigError(f"TrackerConfig.redetect_scale must be >= 1, got {self.redetect_scale}")
+        if self.confidence_half_life_us <= 0:
+            raise ConfigError(f"TrackerConfig.confidence_half_life_us must be positive, got {self.confidence_half_life_us}")
         if self.num_threads < 0:
             raise ConfigError(f"TrackerConfig.num_threads must be >= 0, got {self.num_threads}")
 

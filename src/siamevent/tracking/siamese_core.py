@@ -109,6 +109,9 @@ class Location:
     #: the highest raw (upsampled, unnormalised) response of the winning scale
     peak_score: float
     scale_index: int
+    #: the winning scale's raw response map, peak to sidelobe: (peak - mean) / std of the cells
+    #: outside the peak's 5 x 5 neighbourhood (:func:`peak_to_sidelobe`)
+    sidelobe_ratio: float = float("nan")
 
 
 class SiameseLocator:
@@ -287,7 +290,33 @@ class SiameseLocator:
             cx, cy, w, h = clamp_state(cx, cy, w, h, sensor_size, cfg.min_target_size)
         else:
             w, h = max(w, cfg.min_target_size), max(h, cfg.min_target_size)
-        return Location((float(cx), float(cy)), (float(w), float(h)), peak_score, scale_index)
+        return Location((float(cx), float(cy)), (float(w), float(h)), peak_score, scale_index,
+                        peak_to_sidelobe(raw[scale_index]))
+
+    def widened_instance_size(self, factor: float) -> int | None:
+        """The side of a search tensor ``factor`` times as wide as the usual one at the same pixel
+        scale, rounded so the network's stride tiles it; None before the first :meth:`locate`."""
+        if self._stride is None:
+            return None
+        steps = round((self.instance_size * factor - self.exemplar_size) / self._stride)
+        return int(self.exemplar_size + self._stride * max(steps, 1))
+
+    def redetect(self, search_tensor: np.ndarray, center, search_size) -> tuple[tuple[float, float], float]:
+        """The best match of the first template (the one :meth:`set_template` took, before any blend)
+        in one wide ``(C, I', I')`` search tensor covering ``search_size`` sensor pixels around
+        ``center``: ``(centre, peak logit)``. No cosine window, no filter: the peak may be anywhere."""
+        if self._first_template is None:
+            raise TrackingError("set_template() must be called before redetect()")
+        x = np.asarray(search_tensor, dtype=np.float32)[None]
+        raw = self.branches.responses(self._first_template, x)[0].astype(np.float32, copy=False)
+        side = raw.shape[-1] * self.config.response_upsample
+        response = cv2.resize(raw, (side, side), interpolation=cv2.INTER_CUBIC)
+        row, col = np.unravel_index(int(np.argmax(response)), response.shape)
+        centre_index = (side - 1) / 2.0
+        pixels_per_instance = np.asarray(search_size, dtype=np.float64) / x.shape[-1]
+        disp = np.array([col - centre_index, row - centre_index]) * self._stride / self.config.response_upsample
+        cx, cy = np.asarray(center, dtype=np.float64) + disp * pixels_per_instance
+        return (float(cx), float(cy)), float(response[row, col])
 
     def _with_filter(self, response: np.ndarray, features: np.ndarray, response_size: int,
                      upsampled_side: int) -> np.ndarray:
@@ -296,6 +325,18 @@ class SiameseLocator:
         filtered = cv2.resize(self.online_filter.response(features, response_size),
                               (upsampled_side, upsampled_side), interpolation=cv2.INTER_CUBIC)
         return (1.0 - weight) * _unit_range(response) + weight * _unit_range(filtered)
+
+
+def peak_to_sidelobe(response: np.ndarray, exclude: int = 2) -> float:
+    """(peak - mean) / std of a response map's cells outside the ``(2 exclude + 1)``-square around its
+    peak (Bolme et al.'s MOSSE measure): how far the peak stands out of the rest of the map."""
+    row, col = np.unravel_index(int(np.argmax(response)), response.shape)
+    side = np.ones(response.shape, dtype=bool)
+    side[max(row - exclude, 0): row + exclude + 1, max(col - exclude, 0): col + exclude + 1] = False
+    rest = response[side]
+    if rest.size < 2:
+        return float("nan")
+    return float((response[row, col] - rest.mean()) / (rest.std() + 1e-6))
 
 
 def _unit_range(values: np.ndarray) -> np.ndarray:

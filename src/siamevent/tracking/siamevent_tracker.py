@@ -48,6 +48,7 @@ from siamevent.geometry import check_box, density_cut, region_floor_log, search_
 from siamevent.geometry import density_limit, latest_in_region
 from siamevent.motion import compensate_motion
 from siamevent.tracking.base import EventTracker, TrackedBox, TrackResult, check_timestamps
+from siamevent.tracking.confidence import decayed, located_confidence, reported_box
 from siamevent.tracking.config import TrackerConfig, tracker_preset
 from siamevent.tracking.edge_detector import EdgeDetector
 from siamevent.tracking.siamese_core import SiameseLocator, clamp_state
@@ -77,6 +78,9 @@ class SiamEventTracker(EventTracker):
             import torch
 
             torch.set_num_threads(self.config.num_threads)
+        if self.config.redetect_below is not None and (self.config.backend == "onnx" or branches is not None):
+            raise TrackingError("re-detection (redetect_below) searches a wider tensor than the exported graphs take; "
+                                "track with the torch backend and one checkpoint, or drop redetect_below")
         if branches is None and self.config.backend == "onnx":
             from siamevent.tracking.onnx_backend import OnnxBranches
 
@@ -97,12 +101,16 @@ class SiamEventTracker(EventTracker):
         self._sensor = None
         self._t_last = None
         self._last_window = None  # (stream, t_from, t_to, events) of the last since_last window, for the reach
+        self._confidence = 1.0  # of the last located update (the init box: 1)
+        self._t_located = None
         #: None (template built at init), "none" (waiting for a window that shows the target)
         #: or "first_window" (built from that window)
         self.deferred_template: str | None = None
         self.num_updates = 0
         self.num_skipped = 0
         self.num_held = 0
+        self.num_redetections = 0  # widened searches run (TrackerConfig.redetect_below)
+        self.num_redetected = 0  # of which moved the box
 
     @classmethod
     def from_pretrained(cls, config: str = "fast", weights: str | os.PathLike | None = None,
@@ -275,11 +283,14 @@ class SiamEventTracker(EventTracker):
                 "pass width/height when reading the events"
             )
         cx, cy, w, h = self._move_to((x, y, w, h), t_us)
+        self._confidence, self._t_located = 1.0, int(t_us)
         self.deferred_template = None
         self._last_window = None
         self.num_updates = 0
         self.num_skipped = 0
         self.num_held = 0
+        self.num_redetections = 0
+        self.num_redetected = 0
         return cx, cy, w, h
 
     @property
@@ -314,7 +325,14 @@ class SiamEventTracker(EventTracker):
             raise TrackingError("place() before init(): call init(events, box, t_us) first")
         self._move_to(check_box(box, "place box"), t_us)
 
-    def update(self, events: EventStream, t_us: int) -> tuple[float, float, float, float]:
+    def tracked_box(self, confidence: float | None = None) -> TrackedBox:
+        """The current box with ``confidence`` (default: the last located update's, decayed to now)
+        and the state they give (:mod:`siamevent.tracking.confidence`)."""
+        if confidence is None:
+            confidence = decayed(self._confidence, self._t_last - self._t_located, self.config.confidence_half_life_us)
+        return reported_box(self.box, confidence, self._sensor, self.config)
+
+    def update(self, events: EventStream, t_us: int) -> TrackedBox:
         if self._t_last is None:
             raise TrackingError("update() before init(): call init(events, box, t_us) first")
         t_us = int(t_us)
@@ -329,11 +347,15 @@ class SiamEventTracker(EventTracker):
         self.num_updates += 1
         if self.deferred_template == "none":
             return self._take_template(events, t0, t_us)
-        if len(events) == 0 or (
-            self.edge_detector is not None and self.edge_detector.is_static(events, self._center, self._size)
+        judged = reached if self.config.edge_detector_reach else events
+        if len(judged) == 0 or (
+            self.edge_detector is not None and self.edge_detector.is_static(judged, self._center, self._size)
         ):
             self.num_skipped += 1
-            return self.box
+            held = self.tracked_box().confidence
+            if len(events) and self._redetects(held):
+                self._redetect(events, self._search_region(), t0, t_us, held)
+            return self.tracked_box()
         search_size = self._search_region()
         if reached is not events:
             events, t0 = reached, min(t0, t_us - self.config.reach_us)
@@ -341,16 +363,42 @@ class SiamEventTracker(EventTracker):
         tensors = self.search_tensors(events, search_size, t0, t_us)
         location = self.locator.locate(tensors, self._center, self._size, search_size, self._sensor,
                                        search_floor_log=self._floor_log(*self._size))
+        confidence = located_confidence(location.peak_score, location.sidelobe_ratio, self.config.confidence_measure)
         if self.config.min_peak_logit is not None and location.peak_score < self.config.min_peak_logit:
             self.num_held += 1
-            return self.box
+            return self.tracked_box(min(confidence, self.tracked_box().confidence))
+        self._confidence, self._t_located = confidence, t_us
         self._center, self._size = location.center, location.target_size
+        if self._redetects(confidence):
+            self._redetect(events, search_size, t0, t_us, confidence)
         # A frames template's branch takes image crops, and an update has only events: it stays.
         if self.config.template_update_rate > 0 and not self.frames_template:
             template = self.embed_regions(events, self._center, [self._target_region(*self._size)],
                                           self.exemplar_size, t0, t_us)
             self.locator.blend_template(template, self.config.template_update_rate)
-        return self.box
+        return self.tracked_box()
+
+    def _redetects(self, confidence: float) -> bool:
+        return self.config.redetect_below is not None and confidence < self.config.redetect_below
+
+    def _redetect(self, events: EventStream, search_size, t0: int, t_us: int, confidence: float) -> None:
+        """Search ``redetect_scale`` x the search region for the first template; move there when the
+        match is confident enough (``TrackerConfig.redetect_accept``) and more so than ``confidence``."""
+        side = self.locator.widened_instance_size(self.config.redetect_scale)
+        if side is None:
+            return
+        factor = side / self.instance_size
+        wide = (search_size[0] * factor, search_size[1] * factor)
+        tensor = self.embed_regions(events, self._center, [wide], side, t0, t_us)[0]
+        center, peak = self.locator.redetect(tensor, self._center, wide)
+        found = located_confidence(peak, float("nan"), "peak")
+        self.num_redetections += 1
+        accept = self.config.redetect_accept if self.config.redetect_accept is not None else self.config.redetect_below
+        if found >= accept and found > confidence:
+            cx, cy, w, h = clamp_state(*center, *self._size, self._sensor, self.config.min_target_size)
+            self._center, self._size = (cx, cy), (w, h)
+            self._confidence, self._t_located = found, t_us
+            self.num_redetected += 1
 
     def _own_window(self, events: EventStream, t0: int) -> EventStream:
         """The events of ``(t0, t_now]`` of a window that reaches back further (``search_reach_us``)."""
@@ -358,7 +406,7 @@ class SiamEventTracker(EventTracker):
             return events
         return EventStream(events.events[events.search_time(t0, "right"):], events.width, events.height)
 
-    def _take_template(self, events: EventStream, t0: int, t_us: int) -> tuple[float, float, float, float]:
+    def _take_template(self, events: EventStream, t0: int, t_us: int) -> TrackedBox:
         """The deferred template: from this window's events around the init box, once they show it.
 
         The box stays where it was (this window is the template); until a window holds enough
@@ -366,12 +414,13 @@ class SiamEventTracker(EventTracker):
         """
         if self._too_few_for_a_template(events):
             self.num_skipped += 1
-            return self.box
+            return self.tracked_box()
         template = self.embed_regions(events, self._center, [self._target_region(*self._size)], self.exemplar_size,
                                       t0, t_us)
         self.locator.set_template(template, self._floor_log(*self._size))
         self.deferred_template = "first_window"
-        return self.box
+        self._confidence, self._t_located = 1.0, t_us
+        return self.tracked_box()
 
     def cap_search_density(self, events: EventStream, search_size, t0: int) -> tuple[EventStream, int]:
         """The window's latest events, cut so the largest search region holds at most
@@ -438,7 +487,7 @@ class SiamEventTracker(EventTracker):
         ts = check_timestamps(list(timestamps_us))
         start = time.perf_counter()
         self.init(self.init_events(stream, int(ts[0])), init_box, int(ts[0]))
-        yield int(ts[0]), TrackedBox(self.box, 1.0, "tracked"), time.perf_counter() - start
+        yield int(ts[0]), self.tracked_box(1.0), time.perf_counter() - start
         yield from self.follow(stream, ts)
 
     def init_sequence(self, sequence, stream: EventStream, box, t_us: int) -> str:
@@ -496,7 +545,7 @@ class SiamEventTracker(EventTracker):
         stream = sequence.events()
         start = time.perf_counter()
         template = self.init_sequence(sequence, stream, box, int(ts[0]))
-        first = (int(ts[0]), TrackedBox(self.box, 1.0, "tracked"), time.perf_counter() - start)
+        first = (int(ts[0]), self.tracked_box(1.0), time.perf_counter() - start)
         return self.collect(itertools.chain([first], self.follow(stream, ts)), template=template)
 
     def collect(self, rows, **info) -> TrackResult:
@@ -505,4 +554,5 @@ class SiamEventTracker(EventTracker):
         if self.deferred_template is not None:
             info = {**info, "template": self.deferred_template}
         return TrackResult.from_rows(rows, **info, updates=self.num_updates, skipped=self.num_skipped,
-                                    held=self.num_held)
+                                    held=self.num_held, redetections=self.num_redetections,
+                                    redetected=self.num_redetected)
