@@ -71,7 +71,8 @@ def write_sensor_view(stream: EventStream, t_us: int, out_path: str | os.PathLik
         x, y, w, h = (float(v) for v in box)
         axes.add_patch(Rectangle((x, y), w, h, fill=False, edgecolor="#50dc50", linewidth=1.2))
     since_first = f"{(int(t_us) - stream.t_first) / 1e6:.3f} s after the first event, " if len(stream) else ""
-    axes.set_title(f"{since_first}t = {int(t_us)} us: the events of the last {window_us / 1000:g} ms "
+    # two lines, so that a small sensor's narrow figure does not cut the title off
+    axes.set_title(f"{since_first}t = {int(t_us)} us\nthe events of the last {window_us / 1000:g} ms "
                    f"({len(events):,}); sensor {width}x{height}, zoom {zoom}x", fontsize=8)
     with atomic_path(out_path) as tmp:
         figure.savefig(tmp, dpi=DPI, format=out_path.suffix.lstrip(".").lower().replace("jpg", "jpeg"))
