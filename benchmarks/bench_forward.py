@@ -2,12 +2,14 @@
 
     python benchmarks/bench_forward.py
 """
+import argparse
 import time, numpy as np, torch
 from siamevent.training.config import preset
 from siamevent.models import SiamEventNet
 from siamevent.crops import embed_region
 from siamevent.events import EventStream
 from siamevent.representations import FastEmbedder
+argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
 torch.set_num_threads(2)
 def best(f, n=20):
     f(); ts = []

@@ -2,14 +2,17 @@
 
     python benchmarks/bench_pair_step.py fast
 """
-import time, torch, sys
+import argparse
+import time, torch
 from siamevent.training.config import preset
 from siamevent.training.pairs import PairSampler, collate_pairs
 from siamevent.training.trainer import PairForward
 from siamevent.training.losses import balanced_logistic_loss
 from siamevent.models import SiamEventNet
 torch.set_num_threads(2)
-name = sys.argv[1]
+parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+parser.add_argument("preset", choices=("fast", "paper"), help="training preset to time")
+name = parser.parse_args().preset
 cfg = preset(name)
 s = PairSampler(cfg)
 t = time.perf_counter(); pairs = [s.pair(0, i) for i in range(16)]; tp = time.perf_counter() - t

@@ -2,8 +2,10 @@
 
     python benchmarks/bench_resample.py
 """
+import argparse
 import time, numpy as np, cv2, torch
 from siamevent.crops import crop_tensor
+argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
 torch.set_num_threads(2); cv2.setNumThreads(2)
 def best(f, n=30):
     ts = []
