@@ -28,7 +28,8 @@ from siamevent.live import LiveStreamError
 from siamevent.live import server as server_module
 from siamevent.live.server import EventStreamServer
 from test_dv_protocol import parse_stream
-from test_live import Process, cli, free_port, needs_dv, small_weights, track_args  # noqa: F401 (a fixture)
+from test_live import (Process, cli, free_port, last_json, needs_dv, small_weights,  # noqa: F401 (a fixture)
+                       start_replay, track_args)
 
 INIT = "20,14,20,16"
 
@@ -43,7 +44,7 @@ def synthetic_file(path, seconds: float = 1.0, rate_hz: float = 100_000.0):
 def test_a_client_that_never_reads_or_sends_garbage_holds_up_nobody(monkeypatch):
     monkeypatch.setattr(server_module, "MAX_BACKLOG_BYTES", 2 << 20, raising=False)
     server = EventStreamServer(LOOPBACK, free_port(), *SENSOR, source="t")
-    port = server._listener.getsockname()[1]
+    port = server.port
     readers, stalled = [], []
     try:
         readers.append(ReadingClient(port))
@@ -114,21 +115,25 @@ def test_replay_failing_mid_file_resets_its_clients(monkeypatch):
     assert len(parse_stream(bytes(client.data))[1]) <= 15_000
 
 
+def replay_summary(replay: Process) -> dict:
+    """The JSON summary of a replay run that ended cleanly."""
+    rc, lines, err = replay.finish()
+    assert rc == 0, err
+    return last_json(lines)
+
+
 @needs_dv
 def test_a_probe_does_not_start_playback_and_a_later_client_gets_everything(tmp_path):
     path = synthetic_file(tmp_path / "e.npz")
     port = free_port()
-    replay = Process(cli("replay", str(path), "--port", str(port), "--host", LOOPBACK, "--json"))
+    replay = start_replay(path, port)
     try:
-        replay.wait_for_line(lambda line: "waiting for a client" in line)
         probe(port)
         time.sleep(1.5)
         client = ReadingClient(port).finish()
-        rc, lines, err = replay.finish()
+        summary = replay_summary(replay)
     finally:
         replay.stop()
-    assert rc == 0, err
-    summary = json.loads(lines[-1])
     assert summary["events"] == 100_000 and summary["stopped"] == "end of file" and summary["dropped_clients"] == 1
     assert len(parse_stream(bytes(client.data))[1]) == 100_000
 
@@ -138,21 +143,17 @@ def test_a_probe_does_not_start_playback_and_a_later_client_gets_everything(tmp_
 def test_replay_starts_over_for_the_next_client_unless_once(once, tmp_path):
     path = synthetic_file(tmp_path / "e.npz")
     port = free_port()
-    replay = Process(cli("replay", str(path), "--port", str(port), "--host", LOOPBACK, "--json",
-                         *(["--once"] if once else [])))
+    replay = start_replay(path, port, *(["--once"] if once else []))
     try:
-        replay.wait_for_line(lambda line: "waiting for a client" in line)
         leaving = connect(port)
         time.sleep(0.5)  # playback has started for it
         leaving.close()
         if not once:
             time.sleep(0.5)
             client = ReadingClient(port).finish()
-        rc, lines, err = replay.finish()
+        summary = replay_summary(replay)
     finally:
         replay.stop()
-    assert rc == 0, err
-    summary = json.loads(lines[-1])
     if once:
         assert summary["stopped"] == "clients gone" and summary["restarts"] == 0
     else:
@@ -225,7 +226,7 @@ def test_replay_fuzzed_clients_hold_up_nobody_and_memory_stays_bounded(tmp_path)
         replay.stop()
     good.finish()
     assert rc == 0, err
-    summary = json.loads(lines[-1])
+    summary = last_json(lines)
     assert summary["stopped"] == "terminated" and summary["dropped_clients"] >= kinds.count("probe")
     assert good.longest_gap_s < 1.5, good.longest_gap_s
     if status:  # peak resident memory: a 5 s backlog of 6 MB/s per stalled client at most
@@ -428,7 +429,7 @@ def test_live_track_never_empties_an_existing_out(small_weights, tmp_path, capsy
     finally:
         replay.stop()
     assert rc == 0, err
-    summary = json.loads(lines[-1])
+    summary = last_json(lines)
     assert summary["stopped"] == "end of stream" and len(out.read_text().splitlines()) == summary["rows"] > 3
     assert not partial.exists()
     assert "the stream ended at t = " in err and "before --duration-s 60" in err

@@ -23,9 +23,10 @@ def reject_live_options(args: argparse.Namespace) -> None:
 
 def run_live_input(args: argparse.Namespace, make_tracker) -> int:
     """Check the options, load the tracker (``make_tracker()``), connect, track, print the summary."""
-    from siamevent.io_utils import check_output_file, is_stream_target
+    from siamevent.io_utils import check_output_file
     from siamevent.live import require_dv
-    from siamevent.live.loop import check_live_output, every_ms_to_us, track_live
+    from siamevent.live.loop import check_live_output, track_live
+    from siamevent.times import every_ms_step_us
     from siamevent.live.sources import parse_live_input
 
     parse_live_input(args.input)  # a malformed URL fails before the network is loaded
@@ -38,10 +39,9 @@ def run_live_input(args: argparse.Namespace, make_tracker) -> int:
         raise TrackingError(f"{args.input}: a live stream has no ground truth; pass --init x,y,w,h")
     if args.every_ms is None:
         raise TrackingError(f"{args.input}: pass --every-ms N, the update interval on the stream's clock")
-    every_ms_to_us(args.every_ms)
+    every_ms_step_us(args.every_ms)
     check_output_file(args.out, "--out")
-    if not is_stream_target(args.out):
-        check_live_output(args.out)
+    check_live_output(args.out)
     if args.duration_s is not None and not args.duration_s > 0:
         raise TrackingError(f"--duration-s must be positive, got {args.duration_s}")
     # Load the network before connecting: a stream that starts on connection

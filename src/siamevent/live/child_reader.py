@@ -123,21 +123,18 @@ class ChildReader:
         self._process.start()
         first = self._get(OPEN_TIMEOUT_S, f"{spec}: the reader did not open the source within {OPEN_TIMEOUT_S:g} s")
         if isinstance(first, BaseException):
-            problem = self._guard.problem() if self._guard is not None else None
+            error = self._problem() or first  # read before close(), which closes the guard
             self.close()
-            raise LiveStreamError(problem) if problem else first
+            raise error
         _, self.name, self.width, self.height = first
         self._ended = False
 
     @staticmethod
     def _open_guard(spec: str):
-        from siamevent.live.sources import parse_live_input, resolve_host
-        from siamevent.live.stream_guard import StreamGuard
+        from siamevent.live.sources import open_guard, parse_live_input
 
         parsed = parse_live_input(spec)
-        if parsed.kind != "dv":
-            return None
-        return StreamGuard(resolve_host(parsed.host, spec), parsed.port, url=str(parsed))
+        return open_guard(parsed.host, parsed.port) if parsed.kind == "dv" else None
 
     def _problem(self) -> LiveStreamError | None:
         """The guard's reason the stream did not end cleanly, as an error to raise (None: it ended cleanly)."""

@@ -47,23 +47,13 @@ from siamevent.live import LiveStreamError
 from siamevent.live.child_reader import ChildReader, EndOfStream
 from siamevent.live.sources import EventSource
 from siamevent.threads import prefer_workqueue_threads
+from siamevent.times import every_ms_step_us
 from siamevent.tracking.base import TrackedBox, box_json_fields
 
 #: how long the reader thread sleeps when the source has nothing new
 POLL_S = 0.001
 #: how long the main loop waits for a batch before it checks --duration-s and signals again
 IDLE_WAIT_S = 0.05
-
-
-def every_ms_to_us(every_ms: float) -> int:
-    """The update step in us, rounded as ``--every-ms`` on a file rounds it."""
-    every_ms = float(every_ms)
-    if not np.isfinite(every_ms) or every_ms <= 0:
-        raise TrackingError(f"--every-ms must be a positive, finite number of milliseconds, got {every_ms}")
-    step = int(round(every_ms * 1000))
-    if step <= 0:
-        raise TrackingError(f"--every-ms {every_ms} rounds to 0 us; the finest interval is 0.001 ms (1 us)")
-    return step
 
 
 def box_line(box) -> str:
@@ -223,8 +213,11 @@ def partial_path(out) -> Path:
     return out.with_name(out.name + ".partial")
 
 
-def check_live_output(out) -> Path:
-    """:func:`partial_path` of ``out``; an error if it exists (nothing overwrites what the user may need)."""
+def check_live_output(out) -> Path | None:
+    """:func:`partial_path` of ``out``; an error if it exists (nothing overwrites what the user may need).
+    None for a device or FIFO, which is written in place."""
+    if is_stream_target(out):
+        return None
     partial = partial_path(out)
     if partial.exists() or partial.is_symlink():
         raise OutputPathError(f"--out {out}: {partial} exists (left by a run that was killed?); "
@@ -336,7 +329,7 @@ def run_live(source: EventSource, tracker, init_box, every_ms: float, out, *,
     ``duration_s`` wall-clock seconds, or on SIGINT / SIGTERM, and returns
     :meth:`LiveRun.summary`.
     """
-    step_us = every_ms_to_us(every_ms)
+    step_us = every_ms_step_us(every_ms)
     if duration_s is not None and not duration_s > 0:
         raise TrackingError(f"--duration-s must be positive, got {duration_s}")
     run = LiveRun(out=str(out), sensor=(source.width, source.height), step_us=step_us)
@@ -474,7 +467,7 @@ def track_live(spec: str, out, *, init_box, every_ms: float, tracker, json_lines
         raise TrackingError(f"{spec}: a live stream has no ground truth; pass --init x,y,w,h")
     if every_ms is None:
         raise TrackingError(f"{spec}: pass --every-ms N (a live stream has no timestamps file)")
-    every_ms_to_us(every_ms)
+    every_ms_step_us(every_ms)
     if reader not in READERS:
         raise TrackingError(f"reader must be one of {list(READERS)}, got {reader!r}")
     prefer_workqueue_threads()

@@ -208,6 +208,14 @@ class DvInputSource(EventSource):
             self._guard.close()
 
 
+def open_guard(host: str, port: int):
+    """A :class:`~siamevent.live.stream_guard.StreamGuard` relaying the DV stream at ``host:port``."""
+    from siamevent.live.stream_guard import StreamGuard
+
+    url = format_url(host, port)
+    return StreamGuard(resolve_host(host, url), port, url=url)
+
+
 def open_network(host: str, port: int, relay_port: int | None = None) -> DvInputSource:
     """Connect to a DV network event stream (``dv.io.NetworkReader``) through a :class:`StreamGuard`.
 
@@ -218,7 +226,7 @@ def open_network(host: str, port: int, relay_port: int | None = None) -> DvInput
     url = format_url(host, port)
     guard = None
     if relay_port is None:
-        guard = StreamGuard(resolve_host(host, url), port, url=url)
+        guard = open_guard(host, port)
         relay_port = guard.port
     try:
         reader = dv.io.NetworkReader(LOOPBACK, int(relay_port))

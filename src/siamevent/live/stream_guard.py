@@ -141,8 +141,8 @@ def check_packet(payload: bytes, kind: str) -> None:
 class _Relay:
     """The relay process's state: the server connection, the reader's, and what is buffered from the server."""
 
-    def __init__(self, server: socket.socket, reader: socket.socket, url: str, parent_pid: int):
-        self.server, self.reader, self.url, self.parent_pid = server, reader, url, parent_pid
+    def __init__(self, server: socket.socket, reader: socket.socket, parent_pid: int):
+        self.server, self.reader, self.parent_pid = server, reader, parent_pid
         self.buffer = bytearray()
 
     def fill(self, deadline: float | None) -> None:
@@ -192,21 +192,21 @@ class _Relay:
     def packets(self, compression: int, streams: dict[int, str]):
         """Forward whole, checked packets until the server ends: each read's complete packets in one send."""
         while True:
-            out = [self.packet(compression, streams)]  # waits for the server
+            out = [*self.packet(compression, streams)]  # waits for the server
             # then the packets already here; one that is incomplete or bad waits for the next round,
             # so that the good ones before it are forwarded first
             while len(self.buffer) >= 8:
                 size = _PACKET_HEADER.unpack_from(self.buffer)[1]
-                if not 4 < size <= MAX_PACKET_BYTES or len(self.buffer) < 8 + size:
+                if len(self.buffer) < 8 + size:  # packet() would wait for the rest; a bad size it refuses
                     break
                 try:
-                    out.append(self.packet(compression, streams))
+                    out.extend(self.packet(compression, streams))
                 except _Malformed:
                     break
             self.send(b"".join(out))
 
-    def packet(self, compression: int, streams: dict[int, str]) -> bytes:
-        """The next packet, checked; what it leaves in the buffer is untouched when it is bad."""
+    def packet(self, compression: int, streams: dict[int, str]) -> tuple[bytes, bytes]:
+        """The next packet's header and payload, checked; the buffer is untouched when it is bad."""
         head = self.take(8)
         stream_id, size = _PACKET_HEADER.unpack(head)
         try:
@@ -224,7 +224,7 @@ class _Relay:
         except _Malformed:
             self.buffer[:0] = head
             raise
-        return head + payload
+        return head, payload
 
     def send(self, data: bytes) -> None:
         try:
@@ -250,7 +250,7 @@ def _relay(host: str, port: int, url: str, report, parent_pid: int) -> None:
             reader, _ = listener.accept()
         except OSError:
             return
-        relay = _Relay(server, reader, url, parent_pid)
+        relay = _Relay(server, reader, parent_pid)
         verdict = ("end", None)
         try:
             header, compression, streams = relay.header()
