@@ -10,8 +10,9 @@ from test_tracker import HEIGHT, WIDTH, make_tracker, moving_square
 
 from siamevent.errors import ConfigError
 from siamevent.events import EventStream
+from siamevent.geometry import clamp_box
 from siamevent.tracking.base import STATES, TrackedBox
-from siamevent.tracking.confidence import (SIDELOBE_AT_HALF, decayed, located_confidence, onto_sensor, reported_box,
+from siamevent.tracking.confidence import (SIDELOBE_AT_HALF, decayed, located_confidence, reported_box,
                                            state_of, visible_fraction)
 from siamevent.tracking.config import TrackerConfig
 from siamevent.tracking.siamese_core import peak_to_sidelobe
@@ -62,9 +63,9 @@ def test_a_box_mostly_off_the_sensor_is_lost_and_reported_on_it():
     assert kept.state == "tracked" and tuple(kept) == (-8.0, 10.0, 20.0, 20.0)
     off = reported_box((-15.0, 70.0, 20.0, 20.0), 0.9, (100, 80), config)
     assert off.state == "lost" and off.confidence == pytest.approx(0.9)
-    assert tuple(off) == (0.0, 60.0, 20.0, 20.0) == onto_sensor((-15.0, 70.0, 20.0, 20.0), (100, 80))
+    assert tuple(off) == (0.0, 60.0, 20.0, 20.0) == clamp_box((-15.0, 70.0, 20.0, 20.0), 100, 80, min_size=0.0)
     assert visible_fraction(off, (100, 80)) == 1.0
-    assert onto_sensor((-5.0, -5.0, 300.0, 20.0), (100, 80)) == (0.0, 0.0, 100.0, 20.0)
+    assert clamp_box((-5.0, -5.0, 300.0, 20.0), 100, 80, min_size=0.0) == (0.0, 0.0, 100.0, 20.0)
     doubted = reported_box((-8.0, 10.0, 20.0, 20.0), 0.0, (100, 80), config)  # lost by its confidence
     assert doubted.state == "lost" and tuple(doubted) == (0.0, 10.0, 20.0, 20.0)
 

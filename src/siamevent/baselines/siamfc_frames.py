@@ -21,7 +21,7 @@ from siamevent.crops import crop_image
 from siamevent.errors import TrackingError
 from siamevent.geometry import check_box, region_floor_log, search_region_size, target_region_size
 from siamevent.tracking.base import FrameTracker, TrackedBox
-from siamevent.tracking.confidence import located_confidence, reported_box
+from siamevent.tracking.confidence import reported_box
 
 SIAMFC_WEIGHTS_NAME = "siamfc"
 
@@ -88,5 +88,4 @@ class SiamFCFrameTracker(FrameTracker):
                                        search_floor_log=region_floor_log(w, h, self._min_side))
         (cx, cy), (w, h) = location.center, location.target_size
         self._state = (cx, cy, w, h)
-        confidence = located_confidence(location.peak_score, location.sidelobe_ratio, self.config.confidence_measure)
-        return reported_box((cx - w / 2, cy - h / 2, w, h), confidence, (width, height), self.config)
+        return reported_box((cx - w / 2, cy - h / 2, w, h), location.confidence, (width, height), self.config)

@@ -72,12 +72,12 @@ def build_rpg_dataset(recording_dir: str | os.PathLike, out_dir: str | os.PathLi
     from siamevent.events.io import read_events
 
     recording_dir, out_dir = Path(recording_dir), Path(out_dir)
-    events_path = recording_dir / "events.txt"
+    events_path = recording_dir / RPG_EVENTS_FILE
     if not events_path.is_file():
         raise SequenceError(f"{events_path}: not found; pass the RPG recording folder (events.txt + groundtruth/)")
     width, height = RPG_SENSOR_SIZE
     events = read_events(events_path, width=width, height=height)
-    gt_dir = recording_dir / "groundtruth"
+    gt_dir = recording_dir / RPG_GT_DIR
     if objects is None:
         objects = tuple(name for name in RPG_OBJECTS if (gt_dir / f"{name}.txt").is_file())
     if not objects:

@@ -214,13 +214,7 @@ class FrameTracker(Tracker):
                 out = as_tracked_box(self.update_frame(image))
             compute.append(time.perf_counter() - start)
             boxes.append(out)
-        return TrackResult(
-            boxes=np.array([tuple(b) for b in boxes], dtype=np.float64).reshape(-1, 4),
-            timestamps_us=sequence.timestamps_us[first_row: first_row + len(boxes)].copy(),
-            compute_s=np.array(compute, dtype=np.float64),
-            confidence=np.array([b.confidence for b in boxes], dtype=np.float64),
-            states=np.array([b.state for b in boxes], dtype=object),
-        )
+        return TrackResult.from_rows(zip(sequence.timestamps_us[first_row: first_row + len(boxes)], boxes, compute))
 
     def _first_row(self, sequence, timestamps_us) -> int:
         """The GT row to start from: timestamps must be the GT times from some row to the last

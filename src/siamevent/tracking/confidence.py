@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from siamevent.geometry import clamp_box
 from siamevent.tracking.base import TrackedBox
 from siamevent.tracking.config import TrackerConfig
 
@@ -44,14 +45,6 @@ def visible_fraction(box, sensor_size) -> float:
     return inside_w * inside_h / (w * h) if w > 0 and h > 0 else 0.0
 
 
-def onto_sensor(box, sensor_size) -> tuple[float, float, float, float]:
-    """``box`` moved (and, if larger than the sensor, shrunk) so that it lies wholly on the sensor."""
-    x, y, w, h = (float(v) for v in box)
-    width, height = sensor_size
-    w, h = min(w, width), min(h, height)
-    return float(np.clip(x, 0.0, width - w)), float(np.clip(y, 0.0, height - h)), w, h
-
-
 def state_of(confidence: float, config: TrackerConfig) -> str:
     if not confidence >= config.lost_below:  # NaN too
         return "lost"
@@ -65,5 +58,5 @@ def reported_box(box, confidence: float, sensor_size, config: TrackerConfig) -> 
     if sensor_size is not None and visible_fraction(box, sensor_size) < MIN_VISIBLE_FRACTION:
         state = "lost"
     if state == "lost" and sensor_size is not None:
-        box = onto_sensor(box, sensor_size)
+        box = clamp_box(box, *sensor_size, min_size=0.0)
     return TrackedBox(box, confidence, state)

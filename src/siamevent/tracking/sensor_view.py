@@ -31,9 +31,10 @@ def window_at(stream: EventStream, t_us: int, window_us: int) -> EventStream:
 
 
 def write_sensor_view(stream: EventStream, t_us: int, out_path: str | os.PathLike, *, window_us: int,
-                      zoom: int, boxes=()) -> Path:
+                      zoom: int, boxes=()) -> tuple[Path, int]:
     """Write the still of the events of ``(t_us - window_us, t_us]`` at ``zoom`` image pixels per
-    sensor pixel, with sensor-coordinate axes and a grid, and ``boxes`` (x, y, w, h) outlined."""
+    sensor pixel, with sensor-coordinate axes and a grid, and ``boxes`` (x, y, w, h) outlined;
+    returns the path and how many events it shows."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -77,7 +78,7 @@ def write_sensor_view(stream: EventStream, t_us: int, out_path: str | os.PathLik
     with atomic_path(out_path) as tmp:
         figure.savefig(tmp, dpi=DPI, format=out_path.suffix.lstrip(".").lower().replace("jpg", "jpeg"))
     plt.close(figure)
-    return out_path
+    return out_path, len(events)
 
 
 def _grid_step(long_side: int) -> int:
@@ -131,8 +132,8 @@ def render_still(input_path: str | os.PathLike, out_path: str | os.PathLike, *, 
     t_us = time_in_recording(stream, at_s, at_us)
     zoom = video_scale(stream.width, stream.height) if zoom is None else int(zoom)
     window_us = max(int(round(window_ms * 1000)), 1)
-    write_sensor_view(stream, t_us, out_path, window_us=window_us, zoom=zoom)
-    return {"out": str(out_path), "t_us": t_us, "zoom": zoom, "events": len(window_at(stream, t_us, window_us))}
+    _, shown = write_sensor_view(stream, t_us, out_path, window_us=window_us, zoom=zoom)
+    return {"out": str(out_path), "t_us": t_us, "zoom": zoom, "events": shown}
 
 
 def select_box(stream: EventStream, t_us: int, window_us: int) -> tuple[float, float, float, float]:

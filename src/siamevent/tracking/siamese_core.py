@@ -38,6 +38,7 @@ import numpy as np
 
 from siamevent.errors import TrackingError
 from siamevent.geometry import cosine_window, scale_factors
+from siamevent.tracking.confidence import located_confidence
 from siamevent.tracking.config import TrackerConfig
 from siamevent.tracking.online_filter import OnlineCorrelationFilter
 
@@ -109,9 +110,9 @@ class Location:
     #: the highest raw (upsampled, unnormalised) response of the winning scale
     peak_score: float
     scale_index: int
-    #: the winning scale's raw response map, peak to sidelobe: (peak - mean) / std of the cells
-    #: outside the peak's 5 x 5 neighbourhood (:func:`peak_to_sidelobe`)
-    sidelobe_ratio: float = float("nan")
+    #: how sure the search is of this peak, in [0, 1] (:func:`siamevent.tracking.confidence.located_confidence`
+    #: of ``TrackerConfig.confidence_measure``)
+    confidence: float = float("nan")
 
 
 class SiameseLocator:
@@ -290,8 +291,10 @@ class SiameseLocator:
             cx, cy, w, h = clamp_state(cx, cy, w, h, sensor_size, cfg.min_target_size)
         else:
             w, h = max(w, cfg.min_target_size), max(h, cfg.min_target_size)
+        # the sidelobe statistic costs a pass over the map: only where it is the measure
+        sidelobe = peak_to_sidelobe(raw[scale_index]) if cfg.confidence_measure == "sidelobe" else float("nan")
         return Location((float(cx), float(cy)), (float(w), float(h)), peak_score, scale_index,
-                        peak_to_sidelobe(raw[scale_index]))
+                        located_confidence(peak_score, sidelobe, cfg.confidence_measure))
 
     def widened_instance_size(self, factor: float) -> int | None:
         """The side of a search tensor ``factor`` times as wide as the usual one at the same pixel

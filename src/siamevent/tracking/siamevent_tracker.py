@@ -329,8 +329,12 @@ class SiamEventTracker(EventTracker):
         """The current box with ``confidence`` (default: the last located update's, decayed to now)
         and the state they give (:mod:`siamevent.tracking.confidence`)."""
         if confidence is None:
-            confidence = decayed(self._confidence, self._t_last - self._t_located, self.config.confidence_half_life_us)
+            confidence = self._decayed_confidence()
         return reported_box(self.box, confidence, self._sensor, self.config)
+
+    def _decayed_confidence(self) -> float:
+        """The last located update's confidence, halved per ``confidence_half_life_us`` since then."""
+        return decayed(self._confidence, self._t_last - self._t_located, self.config.confidence_half_life_us)
 
     def update(self, events: EventStream, t_us: int) -> TrackedBox:
         if self._t_last is None:
@@ -352,7 +356,7 @@ class SiamEventTracker(EventTracker):
             self.edge_detector is not None and self.edge_detector.is_static(judged, self._center, self._size)
         ):
             self.num_skipped += 1
-            held = self.tracked_box().confidence
+            held = self._decayed_confidence()
             if len(events) and self._redetects(held):
                 self._redetect(events, self._search_region(), t0, t_us, held)
             return self.tracked_box()
@@ -363,10 +367,10 @@ class SiamEventTracker(EventTracker):
         tensors = self.search_tensors(events, search_size, t0, t_us)
         location = self.locator.locate(tensors, self._center, self._size, search_size, self._sensor,
                                        search_floor_log=self._floor_log(*self._size))
-        confidence = located_confidence(location.peak_score, location.sidelobe_ratio, self.config.confidence_measure)
+        confidence = location.confidence
         if self.config.min_peak_logit is not None and location.peak_score < self.config.min_peak_logit:
             self.num_held += 1
-            return self.tracked_box(min(confidence, self.tracked_box().confidence))
+            return self.tracked_box(min(confidence, self._decayed_confidence()))
         self._confidence, self._t_located = confidence, t_us
         self._center, self._size = location.center, location.target_size
         if self._redetects(confidence):
