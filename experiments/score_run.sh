@@ -51,5 +51,5 @@ mkdir -p "$(dirname "$SOUP")"
 python "$HERE/average_weights.py" --out "$SOUP" "${CHECKPOINTS[@]}"
 python "$HERE/tracker_variants.py" --dataset "$VAL" --out "$OUT" --workers 2 --protocol tre --segments 4 \
     "{\"$NAME\":{\"weights\":\"$SOUP\"$SETTINGS}}" 2>&1 | tail -1
-python "$HERE/paired_difference.py" "$OUT/$NAME/results.json" "$BASELINE"
-python "$HERE/paired_difference.py" --ope "$OUT/$NAME/results.json" "$BASELINE" | tail -1
+siamevent compare "$OUT/$NAME/results.json" "$BASELINE"
+siamevent compare --ope "$OUT/$NAME/results.json" "$BASELINE" | tail -1

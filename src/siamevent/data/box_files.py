@@ -29,7 +29,7 @@ class BoxColumns:
     with_confidence: bool = False
 
     def write(self, path: str | os.PathLike, timestamps_us, boxes, confidence) -> None:
-        from siamevent.data.sequence import write_boxes
+        from siamevent.data.sequence import format_boxes, write_boxes
         from siamevent.io_utils import atomic_write_text
 
         if not (self.with_times or self.with_confidence):
@@ -37,18 +37,14 @@ class BoxColumns:
             return
         names = ["t_us"] * self.with_times + list(BOX_COLUMNS) + ["confidence"] * self.with_confidence
         lines = ["# " + ",".join(names)]
-        for t_us, box, value in zip(timestamps_us, np.asarray(boxes, dtype=np.float64).reshape(-1, 4), confidence):
-            row = [_number(v, 3) for v in box]
+        for t_us, box, value in zip(timestamps_us, format_boxes(boxes, 3).splitlines(), confidence):
+            row = [box]
             if self.with_times:
                 row.insert(0, str(int(t_us)))
             if self.with_confidence:
-                row.append(_number(value, 4))
+                row.append(f"{value:.4f}" if np.isfinite(value) else "nan")
             lines.append(",".join(row))
         atomic_write_text(path, "\n".join(lines) + "\n")
-
-
-def _number(value: float, decimals: int) -> str:
-    return f"{value:.{decimals}f}" if np.isfinite(value) else "nan"
 
 
 def read_box_file(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray | None]:

@@ -159,7 +159,7 @@ def _load_folder(folder: Path, fps_argument: float | None, polygon_rule: str = "
 
     boxes = None
     if gt_path is not None:
-        boxes = _read_gt(gt_path, kind, polygon_rule)
+        boxes = read_gt_file(gt_path, allow_polygon=kind == "vot", polygon_rule=polygon_rule)
         if len(boxes) != len(frame_paths):
             raise SequenceError(
                 f"{gt_path}: {len(boxes)} GT rows but {len(frame_paths)} frames in "
@@ -426,10 +426,6 @@ def read_gt_file(path: Path, *, allow_polygon: bool, polygon_rule: str = "axis",
     if one_based:
         boxes[:, :2] -= 1.0  # 1-based (MATLAB) -> 0-based; NaN rows stay NaN
     return boxes
-
-
-def _read_gt(path: Path, kind: str, polygon_rule: str = "axis") -> np.ndarray:
-    return read_gt_file(path, allow_polygon=kind == "vot", polygon_rule=polygon_rule)
 
 
 # ----------------------------------------------------------------- video files

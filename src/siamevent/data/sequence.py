@@ -69,11 +69,15 @@ def read_boxes(path: str | os.PathLike) -> np.ndarray:
     return np.array(rows, dtype=np.float64)
 
 
-def write_boxes(path: str | os.PathLike, boxes) -> None:
-    lines = []
-    for box in np.asarray(boxes, dtype=np.float64).reshape(-1, 4):
-        lines.append(",".join("nan" if not np.isfinite(v) else f"{v:.2f}" for v in box))
-    atomic_write_text(path, "\n".join(lines) + "\n")
+def format_boxes(boxes, decimals: int = 2) -> str:
+    """``x,y,w,h`` rows, one a line, with ``decimals`` decimals (``nan`` where a value is not finite)."""
+    rows = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    return "".join(",".join("nan" if not np.isfinite(v) else f"{v:.{decimals}f}" for v in row) + "\n"
+                   for row in rows)
+
+
+def write_boxes(path: str | os.PathLike, boxes, decimals: int = 2) -> None:
+    atomic_write_text(path, format_boxes(boxes, decimals) or "\n")
 
 
 def read_timestamps_us(path: str | os.PathLike) -> np.ndarray:

@@ -108,8 +108,8 @@ class ExperimentResult:
     protocol: Protocol = Protocol()
     #: the first-row rule scored (metrics.FIRST_ROW_RULES); ``skip_first`` is ``first_row == "skip"``
     first_row: str = "skip"
-    #: the boxes scored: ``{(tracker, sequence): {Run: boxes}}``
-    runs: dict = field(default_factory=dict)
+    #: each tracker's runs from row 0: ``{tracker: {sequence: TaskOutcome}}`` (boxes and times as scored)
+    first_runs: dict = field(default_factory=dict)
     #: per tracker, :func:`failure_analysis` of its runs from row 0
     failure_analysis: dict = field(default_factory=dict)
 
@@ -546,7 +546,7 @@ def _run_locked(dataset_dir, tracker_names, out_dir: Path, chosen, skipped, sett
     write_reports(out_dir if shard is None else out_dir / "shards" / shard.label, result, payload,
                   [s.name for s in chosen], plots=shard is None)
     if export == "got10k":
-        export_results(out_dir, out_dir / "got10k", tracker_names, chosen, result)
+        export_results(out_dir / "got10k", tracker_names, chosen, result)
     return result
 
 
@@ -618,7 +618,7 @@ def score_outcomes(outcomes, tracker_names, chosen, out_dir: Path, *, first_row:
                 ordered[name] = entry
     total_fps = {name: rate(n, s) for name, (n, s) in compute_totals.items()}
     analysis = {name: failure_analysis(first_runs.get(name, {}), by_name, skip_first) for name in ordered}
-    return ExperimentResult(out_dir, ordered, failures, skip_first, total_fps, protocol, first_row, finished_runs,
+    return ExperimentResult(out_dir, ordered, failures, skip_first, total_fps, protocol, first_row, first_runs,
                             analysis)
 
 
@@ -638,23 +638,13 @@ def write_reports(report_dir: Path, result: ExperimentResult, payload: dict, seq
         save_precision_plot(overall, report_dir / "precision_plot.png", "Precision plot" + of)
 
 
-def export_results(out_dir: Path, export_dir: Path, tracker_names, chosen, result: ExperimentResult,
-                   times: dict | None = None) -> Path:
+def export_results(export_dir: Path, tracker_names, chosen, result: ExperimentResult) -> Path:
     """The scored trackers' runs from row 0 in got10k's OTB layout under ``export_dir``."""
     from siamevent.evaluation.export import export_got10k
-    from siamevent.evaluation.result_files import read_times
 
-    results = {}
-    for name in tracker_names:
-        if name not in result.trackers:
-            continue
-        results[name] = {}
-        for seq in chosen:
-            if times is not None:
-                seconds = times.get((name, seq.name))
-            else:
-                seconds = read_times(out_dir / name / f"{seq.name}_time.txt")
-            results[name][seq.name] = (result.runs[(name, seq.name)][Run()], seconds)
+    results = {name: {seq.name: (result.first_runs[name][seq.name].boxes, result.first_runs[name][seq.name].compute_s)
+                      for seq in chosen}
+               for name in tracker_names if name in result.trackers}
     return export_got10k(export_dir, results, {seq.name: seq.groundtruth for seq in chosen})
 
 

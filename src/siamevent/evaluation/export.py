@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from siamevent.evaluation.metrics import PRECISION_AT_PX, apply_first_row, mean_curves, sequence_curves
-from siamevent.evaluation.result_files import format_boxes, write_times
+from siamevent.evaluation.result_files import write_result_boxes, write_times
 from siamevent.io_utils import atomic_write_text
 
 #: got10k's OTB frame: its boxes and pysot's start at pixel 1
@@ -77,7 +77,7 @@ def export_got10k(folder, results: dict[str, dict[str, tuple]], groundtruth: dic
         for name, (boxes, times) in sequences.items():
             shifted = np.asarray(boxes, dtype=np.float64).copy()
             shifted[:, :2] += EXPORT_BOX_ORIGIN
-            atomic_write_text(folder / tracker / f"{name}.txt", format_boxes(shifted))
+            write_result_boxes(folder / tracker / f"{name}.txt", shifted)
             if times is not None:
                 write_times(folder / tracker / "times" / f"{name}_time.txt", times, decimals=8)
     report = folder / PERFORMANCE_FILE

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from siamevent.data.sequence import read_boxes
+from siamevent.data.sequence import read_boxes, write_boxes
 from siamevent.errors import SiamEventError
 from siamevent.io_utils import atomic_write_text
 
@@ -26,14 +26,8 @@ BOX_DECIMALS = 3
 TIME_DECIMALS = 6
 
 
-def format_boxes(boxes, decimals: int = BOX_DECIMALS) -> str:
-    rows = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
-    return "".join(",".join("nan" if not np.isfinite(v) else f"{v:.{decimals}f}" for v in row) + "\n"
-                   for row in rows)
-
-
 def write_result_boxes(path, boxes) -> None:
-    atomic_write_text(path, format_boxes(boxes))
+    write_boxes(path, boxes, BOX_DECIMALS)
 
 
 def write_times(path, seconds, decimals: int = TIME_DECIMALS) -> None:

@@ -89,7 +89,7 @@ def score_results(results_dir, dataset, out_dir, *, trackers: list[str] | None =
     check_output_folder(out_dir, "--out")
     with exclusive_lock(out_dir / LOCK_FILE, f"--out {out_dir}"):
         _check_out_dir(out_dir, results_dir, folders)
-        outcomes, times = [], {}
+        outcomes = []
         for tracker, folder in folders.items():
             for name, boxes_gt in gt.items():
                 try:
@@ -97,7 +97,6 @@ def score_results(results_dir, dataset, out_dir, *, trackers: list[str] | None =
                 except SiamEventError as exc:
                     outcomes.append(TaskOutcome(tracker, name, error=str(exc)))
                     continue
-                times[(tracker, name)] = seconds
                 outcomes.append(TaskOutcome(tracker, name, boxes=boxes, compute_s=seconds))
         result = score_outcomes(outcomes, list(folders), chosen, out_dir, first_row=first_row, on_failure=on_failure)
         payload = {"dataset": str(Path(dataset).resolve()), "sequences": list(gt), "skipped_sequences": [],
@@ -105,5 +104,5 @@ def score_results(results_dir, dataset, out_dir, *, trackers: list[str] | None =
                    "box_origin": box_origin, "protocol": {"name": "ope"}}
         write_reports(out_dir, result, payload, list(gt))
         if export == "got10k":
-            export_results(out_dir, out_dir / "got10k", list(folders), chosen, result, times=times)
+            export_results(out_dir / "got10k", list(folders), chosen, result)
     return result
