@@ -117,15 +117,16 @@ def peak_rss_bytes(command: list[str]) -> tuple[int, float]:
 
 def cached_recording(folder: Path, num_events: int, rate_hz: float, suffix: str) -> Path:
     """The generated file for these settings in ``folder``, written (atomically) only if absent."""
+    from siamevent.io_utils import atomic_path
+
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"large-{num_events:.3g}ev-{rate_hz:.3g}hz.{suffix}"
     if path.exists():
         print(f"reusing {path} ({path.stat().st_size / 2**30:.2f} GiB)")
         return path
-    partial = path.with_name(f".{path.name}.partial{path.suffix}")
     start = time.perf_counter()
-    duration = write_recording(partial, num_events, rate_hz)
-    partial.replace(path)
+    with atomic_path(path) as tmp:  # an interrupted run leaves no half-written multi-GB file behind
+        duration = write_recording(tmp, num_events, rate_hz)
     print(f"wrote {num_events:,} events ({duration:.1f} s of recording, "
           f"{path.stat().st_size / 2**30:.2f} GiB) in {time.perf_counter() - start:.1f} s: {path}")
     return path

@@ -56,13 +56,14 @@ def add_weights_option(parser: argparse.ArgumentParser, default_help: str) -> No
                              "several checkpoints as one ensemble")
 
 
-def add_device_option(parser: argparse.ArgumentParser, what: str) -> None:
+def add_device_option(parser: argparse.ArgumentParser, what: str, default: str | None = "auto",
+                      default_help: str = "auto") -> None:
     """``--device {auto,cpu,cuda}`` (:func:`siamevent.devices.choose_device`)."""
     from siamevent.devices import DEVICE_CHOICES
 
-    parser.add_argument("--device", default="auto", choices=DEVICE_CHOICES,
-                        help=f"where {what} runs: auto (CUDA when a GPU is visible, else the CPU; the default), "
-                             "cpu, or cuda (an error without a GPU)")
+    parser.add_argument("--device", default=default, choices=DEVICE_CHOICES,
+                        help=f"where {what} runs: auto (CUDA when a GPU is visible, else the CPU), "
+                             f"cpu, or cuda (an error without a GPU); default: {default_help}")
 
 
 def chosen_weights(values: list[str] | None):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from siamevent.devices import DEVICE_CHOICES
+from siamevent.cli import add_device_option
 
 
 def register(subparsers) -> None:
@@ -45,9 +45,7 @@ def register(subparsers) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override any field, e.g. --set model.representation=count2 "
                              "--set train.pairs.edge_init=false (repeatable)")
-    parser.add_argument("--device", choices=DEVICE_CHOICES, default=None,
-                        help="where the network trains: auto (CUDA when a GPU is visible), cpu, or cuda (an error "
-                             "without a GPU); default: train.device of the config (auto)")
+    add_device_option(parser, "the network", default=None, default_help="train.device of the config (auto)")
     parser.add_argument("--amp", action="store_true",
                         help="CUDA: train in mixed precision (float16 autocast with loss scaling; train.amp)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")

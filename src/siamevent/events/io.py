@@ -38,8 +38,13 @@ class EventFormat:
     stores_count: bool = False
 
     def load(self, attr: str):
-        module, _, function = getattr(self, attr).partition(":")
-        return getattr(importlib.import_module(module), function)
+        return _import_function(getattr(self, attr))
+
+
+def _import_function(spec: str):
+    """The function ``module:function`` names (formats are imported only when used)."""
+    module, _, function = spec.partition(":")
+    return getattr(importlib.import_module(module), function)
 
 
 _F = "siamevent.events.formats"
@@ -185,8 +190,7 @@ def write_events(stream: EventStream, path: str | os.PathLike) -> None:
         raise EventFormatError(
             path, f"cannot write extension {suffix or '(none)'!r}; writable: {', '.join(sorted(WRITERS))}"
         )
-    module, _, function = WRITERS[suffix].partition(":")
-    getattr(importlib.import_module(module), function)(stream, path)
+    _import_function(WRITERS[suffix])(stream, path)
 
 
 class _Summary:
@@ -284,8 +288,7 @@ def convert_events(
     chunks = iter_event_chunks(source, chunk_size, **read_kw) if suffix in CHUNK_WRITERS and not sort else None
     first = next(chunks, None) if chunks is not None else None
     if first is not None:
-        module, _, function = CHUNK_WRITERS[suffix].partition(":")
-        writer = getattr(importlib.import_module(module), function)
+        writer = _import_function(CHUNK_WRITERS[suffix])
         with writer(destination, first.width, first.height) as append, _progress("converting") as bar:
             for chunk in itertools.chain([first], chunks):
                 append(chunk)

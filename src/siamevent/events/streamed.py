@@ -251,13 +251,18 @@ class ChunkedEventSource(_EventSource):
         :data:`TAIL_BLOCK_EVENTS` of the window are buffered and their latest events decide it,
         the events before those (and before ``history_us`` ahead of ``t1``) are dropped."""
         lo = window_start = self.search_time(t0, "right")
+        # the latest events are judged again each time the undecided part doubles, not per chunk,
+        # so a window that stays undecided costs a linear number of event visits
+        judge_at = TAIL_BLOCK_EVENTS
         while not self._exhausted and not (len(self._buffer) and int(self._buffer["t"][-1]) > t1):
             chunk = self._next_chunk()
             if chunk is None:
                 break
             self._buffer = np.concatenate([self._buffer, chunk.events])
-            if self._offset + len(self._buffer) - lo > TAIL_BLOCK_EVENTS:
-                lo = self._drop_undecisive(lo, t1, deciding_start)
+            if self._offset + len(self._buffer) - lo > judge_at:
+                kept_from = self._drop_undecisive(lo, t1, deciding_start)
+                judge_at = TAIL_BLOCK_EVENTS if kept_from != lo else 2 * judge_at
+                lo = kept_from
         events = self.read_indices(lo, self.search_time(t1, "right"))
         cut = deciding_start(events["x"], events["y"]) if len(events) else None
         if lo == window_start and not cut:
@@ -320,8 +325,7 @@ def _events_from(chunks, start_us: int):
     the file is read past, not buffered, up to there; the stream then starts at ``start_us``."""
     for chunk in chunks:
         if len(chunk) and chunk.t_last >= start_us:
-            yield chunk if chunk.t_first >= start_us else EventStream(
-                chunk.events[np.searchsorted(chunk.t, start_us, "left"):], chunk.width, chunk.height)
+            yield EventStream(chunk.events[chunk.search_time(start_us):], chunk.width, chunk.height)
 
 
 def open_event_source(path, *, history_us: int = 0, start_us: int | None = None,

@@ -487,8 +487,7 @@ def train(config: ExperimentConfig, out_dir: str | os.PathLike, *, resume: bool 
             if context.is_main:
                 new_paths = [out_dir / name for name in (LOG_FILE, "config.json") if not (out_dir / name).exists()]
                 new_paths += made_folders
-                out_dir.mkdir(parents=True, exist_ok=True)
-                (out_dir / LOG_FILE).write_text("")
+                (out_dir / LOG_FILE).write_text("")  # out_dir exists: the lock made it
         try:
             if context.is_main:
                 config.save(out_dir / "config.json")

@@ -17,6 +17,7 @@ their maxima, as the whole-file read does.
 
 from __future__ import annotations
 
+import shutil
 import tempfile
 import zipfile
 from collections.abc import Callable, Iterator
@@ -158,8 +159,7 @@ def npz_event_writer(path, width: int, height: int) -> Iterator[Callable[[EventS
                     np.lib.format.write_array_header_1_0(member, {
                         "descr": np.lib.format.dtype_to_descr(dtypes[name]), "fortran_order": False,
                         "shape": (count,)})
-                    while block := column.read(_COPY_BYTES):
-                        member.write(block)
+                    shutil.copyfileobj(column, member, _COPY_BYTES)
             for name, value in (("width", width), ("height", height)):
                 with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
                     np.lib.format.write_array(member, np.asarray(np.int64(value)), allow_pickle=False)
