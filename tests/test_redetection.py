@@ -104,6 +104,11 @@ def test_the_edge_detector_can_judge_the_events_the_search_reaches_back_to():
         tracker = make_tracker(max_search_density=2.0, search_reach_us=reach, edge_detector_reach=judge_reach)
         tracker.init(tracker.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
         tracker.place(tuple(boxes[3]), t_now)
-        tracker.update(older, t_now + 20_000)
-        skipped.append(tracker.num_skipped)
-    assert skipped == [1, 0]
+        box = tracker.update(older, t_now + 20_000)
+        skipped.append((tracker.num_skipped, tracker.num_reach_only))
+    assert skipped == [(1, 0), (0, 1)]
+    # the own window was empty: the box follows the reach-only search, but the confidence keeps
+    # decaying from the last located update (the init) as a skipped update's would
+    assert tracker._t_located == int(ts[0])
+    half_life = tracker.config.confidence_half_life_us
+    assert box.confidence <= 0.5 ** ((t_now + 20_000 - int(ts[0])) / half_life) + 1e-9

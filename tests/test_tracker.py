@@ -794,3 +794,37 @@ def test_loading_the_shipped_tracker_imports_nothing_from_training():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"
+
+
+def test_a_region_floor_in_pixels_widens_only_small_targets_regions(square):
+    stream, boxes, ts = square
+    plain, floored = make_tracker(), make_tracker(min_region_px=60.0)
+    for tracker in (plain, floored):
+        tracker.init(tracker.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+    # a 20 px square's region is 40 px: the 60 px floor widens it (and the search) by 1.5 at the same aspect
+    assert floored._search_region() == pytest.approx(tuple(1.5 * np.asarray(plain._search_region())))
+    assert floored._floor_log(20.0, 20.0) == pytest.approx(np.log(1.5))
+    assert floored._target_region(40.0, 40.0) == plain._target_region(40.0, 40.0)  # an 80 px region: above it
+    with pytest.raises(ConfigError, match="min_region_px"):
+        TrackerConfig(min_region_px=-1.0)
+
+
+def test_the_velocity_prior_centres_the_search_where_the_target_is_heading(square):
+    stream, boxes, ts = square
+    tracker = make_tracker(velocity_rate=1.0, edge_detector=False)
+    tracker.init(tracker.init_events(stream, int(ts[0])), boxes[0], int(ts[0]))
+    centres = []
+    search = tracker.search_tensors
+    tracker.search_tensors = lambda events, size, t0, t1: centres.append(tracker._center) or search(events, size,
+                                                                                                   t0, t1)
+    tracker.locator.locate = lambda *args, **kwargs: dataclasses.replace(
+        SiameseLocator.locate(tracker.locator, *args, **kwargs), center=(53.0, 40.0))
+    tracker.update(tracker.window(stream, int(ts[0]), int(ts[1])), int(ts[1]))
+    tracker.update(tracker.window(stream, int(ts[1]), int(ts[2])), int(ts[2]))
+    # the first search is centred on the init box; it found the target 3 px right: at rate 1 the
+    # velocity is 3 px per 20 ms, so the second search is centred 3 px right of the located box
+    assert centres[0] == pytest.approx((50.0, 40.0))
+    assert centres[1] == pytest.approx((56.0, 40.0))
+    assert tracker.box[:2] == pytest.approx((53.0 - 10.0, 30.0))  # the reported box is where it was found
+    with pytest.raises(ConfigError, match="velocity_rate"):
+        TrackerConfig(velocity_rate=1.5)

@@ -124,6 +124,14 @@ class TrackerConfig(StrictConfig):
     redetect_accept: float | None = None
     #: with ``redetect_below``: the widened search region's side, in usual search regions
     redetect_scale: float = 2.0
+    #: floor (pixels) under the geometric-mean side of the target region (and so of the search region,
+    #: at the same pixel scale), on top of the weights' own floor (``ModelConfig.min_region_frac``):
+    #: a target of a few pixels is searched for in a wider patch of the sensor, seen smaller. 0 = none
+    min_region_px: float = 0.0
+    #: a constant-velocity motion prior: each located update moves the velocity estimate toward its
+    #: displacement per unit time by this rate, and the next search (and its cosine window) is centred
+    #: where that velocity predicts the target, not on the last box. 0 = centred on the last box (SiamFC)
+    velocity_rate: float = 0.0
     #: threads for torch / onnxruntime; 0 keeps the library default (all cores). On a
     #: machine shared with other busy processes use 1: a parallel region waits for
     #: its slowest thread, and descheduled threads made the fast network's torch
@@ -194,6 +202,10 @@ class TrackerConfig(StrictConfig):
             raise ConfigError(f"TrackerConfig.redetect_scale must be >= 1, got {self.redetect_scale}")
         if self.confidence_half_life_us <= 0:
             raise ConfigError(f"TrackerConfig.confidence_half_life_us must be positive, got {self.confidence_half_life_us}")
+        if not self.min_region_px >= 0:
+            raise ConfigError(f"TrackerConfig.min_region_px must be >= 0, got {self.min_region_px}")
+        if not 0.0 <= self.velocity_rate <= 1.0:
+            raise ConfigError(f"TrackerConfig.velocity_rate must be in [0, 1], got {self.velocity_rate}")
         if self.num_threads < 0:
             raise ConfigError(f"TrackerConfig.num_threads must be >= 0, got {self.num_threads}")
 

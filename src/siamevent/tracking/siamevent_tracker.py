@@ -109,6 +109,7 @@ class SiamEventTracker(EventTracker):
         self.num_updates = 0
         self.num_skipped = 0
         self.num_held = 0
+        self.num_reach_only = 0  # searched only because the reach showed the target (edge_detector_reach)
         self.num_redetections = 0  # widened searches run (TrackerConfig.redetect_below)
         self.num_redetected = 0  # of which moved the box
 
@@ -284,19 +285,22 @@ class SiamEventTracker(EventTracker):
             )
         cx, cy, w, h = self._move_to((x, y, w, h), t_us)
         self._confidence, self._t_located = 1.0, int(t_us)
+        self._velocity = np.zeros(2)  # pixels per microsecond (TrackerConfig.velocity_rate)
         self.deferred_template = None
         self._last_window = None
         self.num_updates = 0
         self.num_skipped = 0
         self.num_held = 0
+        self.num_reach_only = 0
         self.num_redetections = 0
         self.num_redetected = 0
         return cx, cy, w, h
 
     @property
     def _min_region_side(self) -> float:
-        """``ModelConfig.min_region_frac`` of this sensor's longer side, in pixels."""
-        return self.model_config.min_region_frac * max(self._sensor)
+        """``ModelConfig.min_region_frac`` of this sensor's longer side, or ``TrackerConfig.min_region_px``
+        where that is larger, in pixels."""
+        return max(self.model_config.min_region_frac * max(self._sensor), self.config.min_region_px)
 
     def _floor_log(self, w: float, h: float) -> float:
         """How much (log) the region floor enlarges the region of a ``w`` x ``h`` target."""
@@ -351,10 +355,8 @@ class SiamEventTracker(EventTracker):
         self.num_updates += 1
         if self.deferred_template == "none":
             return self._take_template(events, t0, t_us)
-        judged = reached if self.config.edge_detector_reach else events
-        if len(judged) == 0 or (
-            self.edge_detector is not None and self.edge_detector.is_static(judged, self._center, self._size)
-        ):
+        own_window_static = self._static(events)
+        if own_window_static and (not self.config.edge_detector_reach or reached is events or self._static(reached)):
             self.num_skipped += 1
             held = self._decayed_confidence()
             if len(events) and self._redetects(held):
@@ -363,14 +365,28 @@ class SiamEventTracker(EventTracker):
         search_size = self._search_region()
         if reached is not events:
             events, t0 = reached, min(t0, t_us - self.config.reach_us)
+        held_center = self._center
+        if self.config.velocity_rate > 0:
+            self._center = self._predicted_center(t_us, search_size)
         events, t0 = self.cap_search_density(events, search_size, t0)
         tensors = self.search_tensors(events, search_size, t0, t_us)
         location = self.locator.locate(tensors, self._center, self._size, search_size, self._sensor,
                                        search_floor_log=self._floor_log(*self._size))
+        self._center = held_center
         confidence = location.confidence
         if self.config.min_peak_logit is not None and location.peak_score < self.config.min_peak_logit:
             self.num_held += 1
             return self.tracked_box(min(confidence, self._decayed_confidence()))
+        if own_window_static:
+            # Searched only because the reach shows the target: the box follows, but this update's own
+            # window is as empty as a skipped one's, so its confidence decays as a skipped one's would
+            # (a target that has left the view must still be reported lost).
+            self.num_reach_only += 1
+            self._center, self._size = location.center, location.target_size
+            return self.tracked_box(min(confidence, self._decayed_confidence()))
+        if self.config.velocity_rate > 0:
+            measured = (np.asarray(location.center) - np.asarray(held_center)) / (t_us - self._t_located)
+            self._velocity += self.config.velocity_rate * (measured - self._velocity)
         self._confidence, self._t_located = confidence, t_us
         self._center, self._size = location.center, location.target_size
         if self._redetects(confidence):
@@ -381,6 +397,20 @@ class SiamEventTracker(EventTracker):
                                           self.exemplar_size, t0, t_us)
             self.locator.blend_template(template, self.config.template_update_rate)
         return self.tracked_box()
+
+    def _predicted_center(self, t_us: int, search_size) -> tuple[float, float]:
+        """Where the velocity estimate puts the target at ``t_us``: the last located centre moved by
+        velocity x elapsed time, at most half the search region per axis, kept on the sensor."""
+        reach = np.asarray(search_size, dtype=np.float64) / 2.0
+        shift = np.clip(self._velocity * (t_us - self._t_located), -reach, reach)
+        cx, cy = np.asarray(self._center, dtype=np.float64) + shift
+        width, height = self._sensor
+        return float(np.clip(cx, 0.0, width)), float(np.clip(cy, 0.0, height))
+
+    def _static(self, window: EventStream) -> bool:
+        """Whether ``window`` holds too few events in the target region for a search (the edge detector)."""
+        return len(window) == 0 or (self.edge_detector is not None
+                                    and self.edge_detector.is_static(window, self._center, self._size))
 
     def _redetects(self, confidence: float) -> bool:
         return self.config.redetect_below is not None and confidence < self.config.redetect_below
