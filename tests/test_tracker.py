@@ -828,3 +828,25 @@ def test_the_velocity_prior_centres_the_search_where_the_target_is_heading(squar
     assert tracker.box[:2] == pytest.approx((53.0 - 10.0, 30.0))  # the reported box is where it was found
     with pytest.raises(ConfigError, match="velocity_rate"):
         TrackerConfig(velocity_rate=1.5)
+
+
+def test_a_template_reach_takes_earlier_events_only_while_the_template_window_is_under_the_cap():
+    stream, boxes, ts = moving_square(step_us=100_000)
+    t_init = int(ts[3])
+    sparse = EventStream(stream.events[~((stream.t > t_init - 20_000) & (stream.t <= t_init))],
+                         WIDTH, HEIGHT)  # nothing in the template window itself
+    for events, reach, expect_earlier in ((sparse, 300_000, True), (sparse, 0, False), (stream, 300_000, False)):
+        tracker = make_tracker(max_search_density=0.01, template_reach_us=reach)
+        window = tracker.init_events(events, t_init)
+        assert len(window) == 0 or window.t_first > t_init - max(reach, 20_000)
+        tracker._start(tuple(boxes[3]), WIDTH, HEIGHT, t_init)
+        kept, t0 = tracker._template_window(window, t_init)
+        if expect_earlier:
+            assert len(kept) and kept.t_first <= t_init - 20_000 and t0 == int(kept.t_first) - 1
+            region = tracker._target_region(*boxes[3][2:])
+            # the latest events up to the cap's share of the target region (0.01 per pixel)
+            assert count_region_events(kept, boxes[3][0] + 10, boxes[3][1] + 10, *region) == int(0.01 * np.prod(region))
+        else:
+            assert t0 == t_init - 20_000 and (len(kept) == 0 or kept.t_first > t_init - 20_000)
+    with pytest.raises(ConfigError, match="template_reach_us"):
+        TrackerConfig(template_reach_us=-1)

@@ -97,6 +97,11 @@ class TrackerConfig(StrictConfig):
     window_event_count: int = 20_000
     #: the template's time window; 20 ms, like the training pairs' ``PairConfig.template_window_us``
     template_window_us: int = 20_000
+    #: a robust start for a template from events (no edge initialisation): with a density cap, when the
+    #: template window holds fewer events in the target region than the cap allows there, the template
+    #: takes earlier events too, the latest up to the cap, back to at most this long before the init time
+    #: (as ``search_reach_us`` does for the search). 0 = the template window only
+    template_reach_us: int = 0
     #: "torch" runs the network with PyTorch; "onnx" runs the exported branches with onnxruntime
     backend: Literal["torch", "onnx"] = "torch"
     #: smallest width/height (pixels) the tracked box may shrink to
@@ -180,6 +185,8 @@ class TrackerConfig(StrictConfig):
             raise ConfigError(
                 f"TrackerConfig.max_search_density must be >= 0, got {self.max_search_density}"
             )
+        if self.template_reach_us < 0:
+            raise ConfigError(f"TrackerConfig.template_reach_us must be >= 0, got {self.template_reach_us}")
         if self.search_reach_us < 0:
             raise ConfigError(f"TrackerConfig.search_reach_us must be >= 0, got {self.search_reach_us}")
         if self.edge_ratio < 0:

@@ -221,7 +221,9 @@ class SiamEventTracker(EventTracker):
         return EventStream(np.concatenate([older, interval.events]), interval.width, interval.height)
 
     def init_events(self, stream: EventStream, t_us: int) -> EventStream:
-        return stream.slice_time_right_closed(t_us - self.config.template_window_us, t_us)
+        cfg = self.config
+        reach = max(cfg.template_window_us, cfg.template_reach_us if cfg.max_search_density > 0 else 0)
+        return stream.slice_time_right_closed(t_us - reach, t_us)
 
     def _window_start(self, events: EventStream, t_now: int) -> int:
         """Start t0 of the window ``(t0, t_now]`` that normalises event times."""
@@ -246,8 +248,11 @@ class SiamEventTracker(EventTracker):
                 "track a sequence directory that has frames/, or use weights with an event template"
             )
         cx, cy, w, h = self._start(box, events.width, events.height, t_us)
-        t0, t1 = time_window if time_window is not None else (
-            int(t_us) - self.config.template_window_us, int(t_us))
+        if time_window is not None:
+            t0, t1 = time_window
+        else:
+            events, t0 = self._template_window(events, int(t_us))
+            t1 = int(t_us)
         if self._too_few_for_a_template(events):
             # An event file or a live stream tracked from its first event has nothing before the
             # init time: the template waits for the first window that shows the target.
@@ -256,6 +261,23 @@ class SiamEventTracker(EventTracker):
         template = self.embed_regions(events, (cx, cy), [self._target_region(w, h)], self.exemplar_size,
                                       int(t0), int(t1))
         self.locator.set_template(template, self._floor_log(w, h))
+
+    def _template_window(self, events: EventStream, t_us: int) -> tuple[EventStream, int]:
+        """The template's events of ``events`` and the time after which they lie: those of
+        ``(t_us - template_window_us, t_us]``, or with a template reach (``template_reach_us``) and
+        that window under the density cap in the target region, the latest events up to the cap
+        from as far back as ``events`` (:meth:`init_events`) go."""
+        start = t_us - self.config.template_window_us
+        own = events.slice_time_right_closed(start, t_us) if len(events) and events.t_first <= start else events
+        cap = self.config.max_search_density
+        if not self.config.template_reach_us or cap <= 0 or own is events:
+            return own, start
+        region = self._target_region(*self._size)
+        if density_cut(own.x, own.y, *self._center, *region, cap) > 0:
+            return own, start  # the own window already fills the cap
+        cut = density_cut(events.x, events.y, *self._center, *region, cap)
+        kept = EventStream(events.events[cut:], events.width, events.height)
+        return kept, min(int(kept.t_first) - 1, start) if len(kept) else start
 
     def _too_few_for_a_template(self, events: EventStream) -> bool:
         """The edge detector's rule (at most ``edge_ratio`` x the target region's area events in
