@@ -850,3 +850,36 @@ def test_a_template_reach_takes_earlier_events_only_while_the_template_window_is
             assert t0 == t_init - 20_000 and (len(kept) == 0 or kept.t_first > t_init - 20_000)
     with pytest.raises(ConfigError, match="template_reach_us"):
         TrackerConfig(template_reach_us=-1)
+
+
+def test_an_event_template_share_blends_the_events_before_the_init_into_the_edge_template(tmp_path, square):
+    import cv2
+
+    from siamevent.data.sequence import Sequence
+
+    stream, boxes, ts = square
+
+    def write_frames(folder):
+        (folder / "frames").mkdir()
+        for k, (x, y, w, h) in enumerate(boxes):
+            image = np.full((HEIGHT, WIDTH, 3), 40, np.uint8)
+            image[int(y):int(y + h), int(x):int(x + w)] = 220
+            cv2.imwrite(str(folder / "frames" / f"{k:06d}.png"), image)
+
+    sequence = Sequence.create(tmp_path / "seq", stream, boxes, ts, {"source": "test"}, extra_writer=write_frames)
+    templates = {}
+    for share in (0.0, 0.5):
+        tracker = make_tracker(event_template_share=share)
+        assert tracker.init_sequence(sequence, sequence.events(), boxes[0], int(ts[0])) == "edge_init"
+        templates[share] = tracker.locator._template.numpy().copy()
+    # the edge template stays the first template (the anchor and re-detection use it)
+    np.testing.assert_array_equal(tracker.locator._first_template.numpy(), templates[0.0])
+    events, t0 = tracker._template_window(tracker.init_events(stream, int(ts[0])), int(ts[0]))
+    assert count_region_events(events, 50, 40, 40, 40) > 0
+    event_features = tracker.locator._template_features(tracker.embed_regions(
+        events, tracker._center, [tracker._target_region(*tracker._size)], tracker.exemplar_size, t0, int(ts[0])))
+    np.testing.assert_allclose(templates[0.5], 0.5 * templates[0.0] + 0.5 * event_features.numpy(),
+                               rtol=1e-5, atol=1e-6)
+    assert not np.allclose(templates[0.5], templates[0.0])
+    with pytest.raises(ConfigError, match="event_template_share"):
+        TrackerConfig(event_template_share=2.0)

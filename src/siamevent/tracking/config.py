@@ -52,6 +52,10 @@ class TrackerConfig(StrictConfig):
     #: build the template from the simulated target edges of the first frame when a
     #: sequence has frames (the paper's target edge initialisation)
     edge_init: bool = True
+    #: with edge initialisation: the share of the template of the events before the init time (what a
+    #: recording without frames starts from) blended into the edge template's features, when those
+    #: events show the target; 0 = the edge template alone (the paper)
+    event_template_share: float = 0.0
     #: floor (pixels) under the edge initialisation's sweep of 0.01 (w + h): the
     #: network must have been trained with the same (``PairConfig.edge_init_min_shift_px``)
     edge_init_min_shift_px: float = 0.0
@@ -209,6 +213,8 @@ class TrackerConfig(StrictConfig):
             raise ConfigError(f"TrackerConfig.redetect_scale must be >= 1, got {self.redetect_scale}")
         if self.confidence_half_life_us <= 0:
             raise ConfigError(f"TrackerConfig.confidence_half_life_us must be positive, got {self.confidence_half_life_us}")
+        if not 0.0 <= self.event_template_share <= 1.0:
+            raise ConfigError(f"TrackerConfig.event_template_share must be in [0, 1], got {self.event_template_share}")
         if not self.min_region_px >= 0:
             raise ConfigError(f"TrackerConfig.min_region_px must be >= 0, got {self.min_region_px}")
         if not 0.0 <= self.velocity_rate <= 1.0:

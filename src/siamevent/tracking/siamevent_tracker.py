@@ -562,8 +562,20 @@ class SiamEventTracker(EventTracker):
             events, window = self.edge_init_template(sequence, box, t_us)
             if events is not None:
                 self.init(events, box, t_us, time_window=window)
+                if self.config.event_template_share > 0 and self.deferred_template is None:
+                    self._blend_event_template(stream, t_us)
                 return "edge_init"
         return super().init_sequence(sequence, stream, box, t_us)
+
+    def _blend_event_template(self, stream: EventStream, t_us: int) -> None:
+        """Blend the template of the events before ``t_us`` (:meth:`init`'s) into the edge template's
+        features by ``event_template_share``, when those events show the target."""
+        events, t0 = self._template_window(self.init_events(stream, t_us), t_us)
+        if self._too_few_for_a_template(events):
+            return
+        template = self.embed_regions(events, self._center, [self._target_region(*self._size)], self.exemplar_size,
+                                      t0, t_us)
+        self.locator.blend_template(template, self.config.event_template_share)
 
     def edge_init_template(self, sequence, box, t_us: int, direction: tuple[float, float] | None = None):
         """``(events, window)`` of the target edge initialisation of the sequence's frame at ``t_us``,
