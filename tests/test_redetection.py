@@ -112,3 +112,4 @@ def test_the_edge_detector_can_judge_the_events_the_search_reaches_back_to():
     assert tracker._t_located == int(ts[0])
     half_life = tracker.config.confidence_half_life_us
     assert box.confidence <= 0.5 ** ((t_now + 20_000 - int(ts[0])) / half_life) + 1e-9
+    assert tracker.collect([]).info["reach_only"] == 1

@@ -622,5 +622,5 @@ class SiamEventTracker(EventTracker):
         if self.deferred_template is not None:
             info = {**info, "template": self.deferred_template}
         return TrackResult.from_rows(rows, **info, updates=self.num_updates, skipped=self.num_skipped,
-                                    held=self.num_held, redetections=self.num_redetections,
-                                    redetected=self.num_redetected)
+                                    held=self.num_held, reach_only=self.num_reach_only,
+                                    redetections=self.num_redetections, redetected=self.num_redetected)
