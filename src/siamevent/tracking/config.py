@@ -236,9 +236,11 @@ _PRESETS = {
     # `val`); a network without the head keeps its first size.
     # The template moves 1 % of the way toward each located update's target region (chosen on `val`
     # with the shipped weights). An online correlation filter on the
-    # search features takes a fifth of the map (chosen on `val`).
+    # search features takes a fifth of the map (chosen on `val`). The edge detector judges the events the
+    # search reaches back to, so a sparse target that moves on is followed (chosen on the 27-video `val`).
     "fast": {"num_scales": 1, "max_search_density": 0.15, "window_influence": 0.22, "search_reach_us": 300_000,
-             "scale_head_lr": 0.05, "template_update_rate": 0.01, "online_filter_weight": 0.2},
+             "scale_head_lr": 0.05, "template_update_rate": 0.01, "online_filter_weight": 0.2,
+             "edge_detector_reach": True},
 }
 
 TRACKER_PRESETS = tuple(_PRESETS)
