@@ -881,5 +881,19 @@ def test_an_event_template_share_blends_the_events_before_the_init_into_the_edge
     np.testing.assert_allclose(templates[0.5], 0.5 * templates[0.0] + 0.5 * event_features.numpy(),
                                rtol=1e-5, atol=1e-6)
     assert not np.allclose(templates[0.5], templates[0.0])
+    # a sequence whose events start at its first frame: the first update's window is blended in instead
+    later = EventStream(stream.events[stream.t > int(ts[0])], WIDTH, HEIGHT)
+    tracker = make_tracker(event_template_share=0.5)
+    tracker.init_sequence(sequence, later, boxes[0], int(ts[0]))
+    np.testing.assert_array_equal(tracker.locator._template.numpy(), templates[0.0])
+    window = tracker.window(later, int(ts[0]), int(ts[1]))
+    first_window = tracker.locator._template_features(tracker.embed_regions(
+        window, tracker._center, [tracker._target_region(*tracker._size)], tracker.exemplar_size,
+        int(ts[0]), int(ts[1]))).numpy()
+    tracker.update(window, int(ts[1]))
+    blended = 0.5 * templates[0.0] + 0.5 * first_window
+    np.testing.assert_allclose(tracker.locator._template.numpy(), blended, rtol=1e-5, atol=1e-6)
+    tracker.update(tracker.window(later, int(ts[1]), int(ts[2])), int(ts[2]))
+    np.testing.assert_allclose(tracker.locator._template.numpy(), blended, rtol=1e-5, atol=1e-6)  # once only
     with pytest.raises(ConfigError, match="event_template_share"):
         TrackerConfig(event_template_share=2.0)

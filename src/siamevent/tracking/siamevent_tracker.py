@@ -308,6 +308,7 @@ class SiamEventTracker(EventTracker):
         cx, cy, w, h = self._move_to((x, y, w, h), t_us)
         self._confidence, self._t_located = 1.0, int(t_us)
         self._velocity = np.zeros(2)  # pixels per microsecond (TrackerConfig.velocity_rate)
+        self._event_blend_pending = False  # an event template still to blend in (TrackerConfig.event_template_share)
         self.deferred_template = None
         self._last_window = None
         self.num_updates = 0
@@ -377,6 +378,8 @@ class SiamEventTracker(EventTracker):
         self.num_updates += 1
         if self.deferred_template == "none":
             return self._take_template(events, t0, t_us)
+        if self._event_blend_pending:
+            self._blend_event_template(events, t0, t_us)
         own_window_static = self._static(events)
         if own_window_static and (not self.config.edge_detector_reach or reached is events or self._static(reached)):
             self.num_skipped += 1
@@ -563,19 +566,23 @@ class SiamEventTracker(EventTracker):
             if events is not None:
                 self.init(events, box, t_us, time_window=window)
                 if self.config.event_template_share > 0 and self.deferred_template is None:
-                    self._blend_event_template(stream, t_us)
+                    events, t0 = self._template_window(self.init_events(stream, t_us), t_us)
+                    self._event_blend_pending = True
+                    self._blend_event_template(events, t0, t_us)
                 return "edge_init"
         return super().init_sequence(sequence, stream, box, t_us)
 
-    def _blend_event_template(self, stream: EventStream, t_us: int) -> None:
-        """Blend the template of the events before ``t_us`` (:meth:`init`'s) into the edge template's
-        features by ``event_template_share``, when those events show the target."""
-        events, t0 = self._template_window(self.init_events(stream, t_us), t_us)
-        if self._too_few_for_a_template(events):
+    def _blend_event_template(self, events: EventStream, t0: int, t_us: int) -> None:
+        """Blend the template of ``events`` (those of ``(t0, t_us]``) into the edge template's features by
+        ``event_template_share`` once, when they show the target: the events before the init time, or
+        where those do not (a sequence whose events start at its first frame), the first update's
+        window that does."""
+        if not self._event_blend_pending or self._too_few_for_a_template(events):
             return
         template = self.embed_regions(events, self._center, [self._target_region(*self._size)], self.exemplar_size,
                                       t0, t_us)
         self.locator.blend_template(template, self.config.event_template_share)
+        self._event_blend_pending = False
 
     def edge_init_template(self, sequence, box, t_us: int, direction: tuple[float, float] | None = None):
         """``(events, window)`` of the target edge initialisation of the sequence's frame at ``t_us``,
