@@ -24,8 +24,9 @@ tracker preset, in the same run as the shipped ones; ``--tracker-set`` changes t
 those rows only, as ``siamevent track --tracker-set`` does (``motion_compensation=true``, say).
 
 The speed bar of ``siamevent track``: the shipped default (the ``fast`` preset with its shipped
-weights, online filter on) against a baseline (the same without the online filter, the default
-before it) on a held-out sequence, ``--steps`` updates every ``--every-ms`` from its first GT row,
+weights, online filter on, edge detector judging the search reach) against two baselines (the same
+with the edge detector judging each update's own window, the default before the reach, and the
+same without the online filter) on a held-out sequence, ``--steps`` updates every ``--every-ms`` from its first GT row,
 start-up removed (weights loaded before the clock starts, the first updates not timed). The two
 alternate ``--rounds`` times, so a load that changes during the run hits both alike:
 
@@ -78,7 +79,7 @@ def main() -> None:
     parser.add_argument("--tracker-set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a field of the fast preset for the --checkpoints rows (repeatable)")
     parser.add_argument("--track-bar", metavar="SEQUENCE_DIR", default=None,
-                        help="time only the shipped default against its baseline on this held-out sequence")
+                        help="time only the shipped default against its baselines on this held-out sequence")
     parser.add_argument("--steps", type=int, default=300, help="--track-bar: updates (default 300)")
     parser.add_argument("--every-ms", type=float, default=10.0, help="--track-bar: update interval (default 10)")
     parser.add_argument("--rounds", type=int, default=2, help="--track-bar: alternating runs of each (default 2)")
@@ -134,7 +135,8 @@ def track_bar(sequence_dir: str, steps: int, every_ms: float, rounds: int, threa
     sequence = Sequence(sequence_dir, stream_events=True)
     start = int(sequence.timestamps_us[0])
     timestamps = timestamps_every(start, start + int(steps * every_ms * 1000), every_ms)[: steps + 1]
-    variants = (("default (fast, online filter on)", {}),
+    variants = (("default (fast)", {}),
+                ("baseline (fast, edge detector on the own window)", {"edge_detector_reach": False}),
                 ("baseline (fast, no online filter)", {"online_filter_weight": 0.0}))
     trackers = [(label, SiamEventTracker.from_pretrained("fast", num_threads=threads, **overrides))
                 for label, overrides in variants]
