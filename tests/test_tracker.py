@@ -586,12 +586,11 @@ def test_non_increasing_timestamps_raise(square):
         make_tracker().update(stream, 10_000)
 
 
-def test_track_sequence_uses_edge_initialisation(tmp_path, square):
+def square_sequence(path, stream, boxes, ts):
+    """A sequence folder of ``moving_square``'s events, with a frame per GT row showing the square."""
     import cv2
 
     from siamevent.data.sequence import Sequence
-
-    stream, boxes, ts = square
 
     def write_frames(folder):
         (folder / "frames").mkdir()
@@ -600,7 +599,12 @@ def test_track_sequence_uses_edge_initialisation(tmp_path, square):
             image[int(y):int(y + h), int(x):int(x + w)] = 220
             cv2.imwrite(str(folder / "frames" / f"{k:06d}.png"), image)
 
-    sequence = Sequence.create(tmp_path / "seq", stream, boxes, ts, {"source": "test"}, extra_writer=write_frames)
+    return Sequence.create(path, stream, boxes, ts, {"source": "test"}, extra_writer=write_frames)
+
+
+def test_track_sequence_uses_edge_initialisation(tmp_path, square):
+    stream, boxes, ts = square
+    sequence = square_sequence(tmp_path / "seq", stream, boxes, ts)
     tracker = make_tracker()
     events, window = tracker.edge_init_template(sequence, boxes[0], int(ts[0]))
     assert window == (int(ts[0]) - tracker.config.template_window_us, int(ts[0]))
@@ -853,20 +857,8 @@ def test_a_template_reach_takes_earlier_events_only_while_the_template_window_is
 
 
 def test_an_event_template_share_blends_the_events_before_the_init_into_the_edge_template(tmp_path, square):
-    import cv2
-
-    from siamevent.data.sequence import Sequence
-
     stream, boxes, ts = square
-
-    def write_frames(folder):
-        (folder / "frames").mkdir()
-        for k, (x, y, w, h) in enumerate(boxes):
-            image = np.full((HEIGHT, WIDTH, 3), 40, np.uint8)
-            image[int(y):int(y + h), int(x):int(x + w)] = 220
-            cv2.imwrite(str(folder / "frames" / f"{k:06d}.png"), image)
-
-    sequence = Sequence.create(tmp_path / "seq", stream, boxes, ts, {"source": "test"}, extra_writer=write_frames)
+    sequence = square_sequence(tmp_path / "seq", stream, boxes, ts)
     templates = {}
     for share in (0.0, 0.5):
         tracker = make_tracker(event_template_share=share)
