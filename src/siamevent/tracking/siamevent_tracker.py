@@ -3,7 +3,8 @@
 Per update at time ``t_k`` it
 
 1. takes the window's events (``TrackerConfig.window_mode``; default ``(t_{k-1}, t_k]``),
-2. asks the edge detector whether the target region holds enough events; if not,
+2. asks the edge detector whether the target region holds enough events (with
+   ``edge_detector_reach``, among the events the search reaches back to); if not,
    it returns the previous box at once (no embedding, no network),
 3. embeds the search region at every scale (one embedding on the largest
    region's grid, resampled per scale: embedding is per pixel, so this equals
