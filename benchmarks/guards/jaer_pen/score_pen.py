@@ -6,7 +6,7 @@ the pen is in view, then per stretch out of view the share of rows reported ``lo
 and whether every box stayed on the sensor, and per return how many rows the box took to overlap the
 pen again (IoU >= 0.1).
 
-    python benchmarks/guards/jaer_pen/score_pen.py [--recording FILE] [--tracker-set KEY=VALUE ...]
+    python benchmarks/guards/jaer_pen/score_pen.py [--recording FILE] [--weights PT] [--tracker-set KEY=VALUE ...]
 """
 
 from __future__ import annotations
@@ -28,14 +28,14 @@ def read_labels(path: Path = HERE / "groundtruth.csv"):
     return table["t_us"].astype(np.int64), boxes, table["in_view"].astype(bool)
 
 
-def track_pen(recording=DEFAULT_RECORDING, **overrides):
+def track_pen(recording=DEFAULT_RECORDING, weights=None, **overrides):
     """``(boxes, in_view)`` from the first labelled row on: the tracker's :class:`TrackedBox` rows and the labels."""
     from siamevent.events.io import read_events
     from siamevent.tracking.siamevent_tracker import SiamEventTracker
 
     t_us, labels, in_view = read_labels()
     first = int(np.flatnonzero(in_view)[0])
-    tracker = SiamEventTracker.from_pretrained("fast", **overrides)
+    tracker = SiamEventTracker.from_pretrained("fast", weights, **overrides)
     rows = list(tracker.track(read_events(recording), labels[first], t_us[first:]))
     return [box for _, box, _ in rows], labels[first:], in_view[first:]
 
@@ -53,9 +53,10 @@ def main() -> int:
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--recording", type=Path, default=DEFAULT_RECORDING)
+    parser.add_argument("--weights", type=Path, help="a fast checkpoint (default: the shipped weights)")
     parser.add_argument("--tracker-set", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
-    boxes, labels, in_view = track_pen(args.recording, **parse_tracker_overrides(args.tracker_set))
+    boxes, labels, in_view = track_pen(args.recording, args.weights, **parse_tracker_overrides(args.tracker_set))
     first = len(read_labels()[0]) - len(boxes)  # rows are numbered as in groundtruth.csv
     plain = np.array([tuple(b) for b in boxes])
     print(f"success score, rows in view: {sequence_curves(plain, labels).success_score:.3f}")
