@@ -152,6 +152,11 @@ class TrackerConfig(StrictConfig):
         """The search reach in effect: ``search_reach_us`` with ``since_last`` windows and a cap, else 0."""
         return self.search_reach_us if self.window_mode == "since_last" and self.max_search_density > 0 else 0
 
+    @property
+    def template_reach(self) -> int:
+        """The template reach in effect: ``template_reach_us`` with a density cap, else 0."""
+        return self.template_reach_us if self.max_search_density > 0 else 0
+
     def __post_init__(self):
         if self.num_scales < 1:
             raise ConfigError(f"TrackerConfig.num_scales must be >= 1, got {self.num_scales}")

@@ -222,8 +222,7 @@ class SiamEventTracker(EventTracker):
         return EventStream(np.concatenate([older, interval.events]), interval.width, interval.height)
 
     def init_events(self, stream: EventStream, t_us: int) -> EventStream:
-        cfg = self.config
-        reach = max(cfg.template_window_us, cfg.template_reach_us if cfg.max_search_density > 0 else 0)
+        reach = max(self.config.template_window_us, self.config.template_reach)
         return stream.slice_time_right_closed(t_us - reach, t_us)
 
     def _window_start(self, events: EventStream, t_now: int) -> int:
@@ -270,9 +269,9 @@ class SiamEventTracker(EventTracker):
         from as far back as ``events`` (:meth:`init_events`) go."""
         start = t_us - self.config.template_window_us
         own = events.slice_time_right_closed(start, t_us) if len(events) and events.t_first <= start else events
-        cap = self.config.max_search_density
-        if not self.config.template_reach_us or cap <= 0 or own is events:
+        if not self.config.template_reach or own is events:
             return own, start
+        cap = self.config.max_search_density
         region = self._target_region(*self._size)
         if density_cut(own.x, own.y, *self._center, *region, cap) > 0:
             return own, start  # the own window already fills the cap
@@ -403,18 +402,17 @@ class SiamEventTracker(EventTracker):
         if self.config.min_peak_logit is not None and location.peak_score < self.config.min_peak_logit:
             self.num_held += 1
             return self.tracked_box(min(confidence, self._decayed_confidence()))
+        self._center, self._size = location.center, location.target_size
         if own_window_static:
             # Searched only because the reach shows the target: the box follows, but this update's own
             # window is as empty as a skipped one's, so its confidence decays as a skipped one's would
             # (a target that has left the view must still be reported lost).
             self.num_reach_only += 1
-            self._center, self._size = location.center, location.target_size
             return self.tracked_box(min(confidence, self._decayed_confidence()))
         if self.config.velocity_rate > 0:
             measured = (np.asarray(location.center) - np.asarray(held_center)) / (t_us - self._t_located)
             self._velocity += self.config.velocity_rate * (measured - self._velocity)
         self._confidence, self._t_located = confidence, t_us
-        self._center, self._size = location.center, location.target_size
         if self._redetects(confidence):
             self._redetect(events, search_size, t0, t_us, confidence)
         # A frames template's branch takes image crops, and an update has only events: it stays.
